@@ -4,6 +4,11 @@
 #include <cmath>
 #include <cstring>
 
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#define DENSEVO_AVX2_LOOKUP 1
+#endif
+
 namespace densevo {
 
 void ResidualBuffer::move(std::size_t to, std::size_t from, std::size_t n) {
@@ -15,6 +20,28 @@ void ResidualBuffer::move(std::size_t to, std::size_t from, std::size_t n) {
 
 namespace {
 
+/// Bilinear lookup of the four channels of a Texel4 image at (x, y), inside the image. With AVX2
+/// the two texels of a row are one 32-byte load, so a lookup is two loads, two multiply-adds
+/// and one add of the halves; otherwise interpolateBilinear4.
+inline void lookup4(const ImageView<const Texel4>& img, float x, float y, float* out) {
+#if DENSEVO_AVX2_LOOKUP
+  const int x0 = static_cast<int>(x);
+  const int y0 = static_cast<int>(y);
+  const float ax = x - static_cast<float>(x0);
+  const float ay = y - static_cast<float>(y0);
+  const float* r0 = img.row(y0)[x0].c;
+  const float* r1 = r0 + 4 * img.stride;
+  const __m128 one_ax = _mm_set1_ps(1.f - ax), vax = _mm_set1_ps(ax);
+  const __m256 wx = _mm256_insertf128_ps(_mm256_castps128_ps256(one_ax), vax, 1);
+  const __m256 top = _mm256_mul_ps(_mm256_loadu_ps(r0), wx);   // (1-ax) T00 | ax T01
+  const __m256 bot = _mm256_mul_ps(_mm256_loadu_ps(r1), wx);   // (1-ax) T10 | ax T11
+  const __m256 mix = _mm256_fmadd_ps(_mm256_sub_ps(bot, top), _mm256_set1_ps(ay), top);
+  _mm_storeu_ps(out, _mm_add_ps(_mm256_castps256_ps128(mix), _mm256_extractf128_ps(mix, 1)));
+#else
+  interpolateBilinear4(img, x, y, out);
+#endif
+}
+
 /// The shared evaluation of both terms, in blocks of kBlock reference points:
 ///  A. warp every point, p = R P + t, and its pixel (u, v) -- straight-line code over the
 ///     block that vectorises -- and list the points whose lookup stays inside the image;
@@ -23,6 +50,48 @@ namespace {
 ///     arrays -- written compactly to the output.
 /// Term::kDepth selects the residual: photometric r = I1 - I2(pi(p)) with a = -grad I2 dpi/dp,
 /// or geometric r = Z2(pi(p)) - p_z with a = grad Z2 dpi/dp - e_z; J = [R^T a; P x R^T a].
+/// Phase C of evaluateBlocked over q valid points: residual and Jacobian row from the warped
+/// point p = (PX, PY, PZ), the reference point P = (X, Y, Z), the sampled value S0 and the
+/// gradient (SU, SV) already scaled by the focal lengths. A function of its own with restrict
+/// pointers so that the loop vectorises (the arrays never overlap).
+template <bool kDepth>
+void jacobianPhase(int q, const float* __restrict Rm, const float* __restrict X, const float* __restrict Y,
+                   const float* __restrict Z, const float* __restrict PX, const float* __restrict PY,
+                   const float* __restrict PZ, const float* __restrict I1, const float* __restrict S0,
+                   const float* __restrict SU, const float* __restrict SV, float* __restrict outr,
+                   float* __restrict j0, float* __restrict j1, float* __restrict j2, float* __restrict j3,
+                   float* __restrict j4, float* __restrict j5) {
+  const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
+  const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
+  for (int k = 0; k < q; ++k) {
+    const float iz = 1.f / PZ[k];
+    const float gu = SU[k], gv = SV[k];
+    float a0, a1, a2, r;
+    if (kDepth) {
+      a0 = gu * iz;
+      a1 = gv * iz;
+      a2 = -(gu * PX[k] + gv * PY[k]) * iz * iz - 1.f;
+      r = S0[k] - PZ[k];
+    } else {
+      a0 = -gu * iz;
+      a1 = -gv * iz;
+      a2 = (gu * PX[k] + gv * PY[k]) * iz * iz;
+      r = I1[k] - S0[k];
+    }
+    const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
+    const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
+    const float b2 = r02 * a0 + r12 * a1 + r22 * a2;
+    const float x = X[k], y = Y[k], z = Z[k];
+    outr[k] = r;
+    j0[k] = b0;
+    j1[k] = b1;
+    j2[k] = b2;
+    j3[k] = y * b2 - z * b1;
+    j4[k] = z * b0 - x * b2;
+    j5[k] = x * b1 - y * b0;
+  }
+}
+
 template <bool kDepth>
 std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
                             std::size_t begin, std::size_t end, ResidualBuffer& out, std::size_t out_begin) {
@@ -33,6 +102,7 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
   const float r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1), r12 = R(1, 2);
   const float r20 = R(2, 0), r21 = R(2, 1), r22 = R(2, 2);
   const float t0 = t(0), t1 = t(1), t2 = t(2);
+  const float Rm[9] = {r00, r01, r02, r10, r11, r12, r20, r21, r22};
   const float fx = c.fx, fy = c.fy, cx = c.cx, cy = c.cy, zmin = c.min_depth;
   std::size_t k_out = out_begin;
 
@@ -74,8 +144,8 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
     int q = 0;
     for (int k = 0; k < m; ++k) {
       const int l = idx[k];
-      float smp[4];
-      interpolateBilinear4(img, U[l], V[l], smp);
+      alignas(16) float smp[4];
+      lookup4(img, U[l], V[l], smp);
       if (kDepth && !(std::isfinite(smp[0]) && std::isfinite(smp[1]) && std::isfinite(smp[2]))) continue;
       idx[q] = l;
       S0[q] = smp[0];
@@ -91,42 +161,11 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
       ++q;
     }
     // C. residuals and Jacobians (vectorised over the valid points).
-    float* outr = out.r.data() + k_out;
-    float* j0 = out.j[0].data() + k_out;
-    float* j1 = out.j[1].data() + k_out;
-    float* j2 = out.j[2].data() + k_out;
-    float* j3 = out.j[3].data() + k_out;
-    float* j4 = out.j[4].data() + k_out;
-    float* j5 = out.j[5].data() + k_out;
+    jacobianPhase<kDepth>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, out.r.data() + k_out,
+                          out.j[0].data() + k_out, out.j[1].data() + k_out, out.j[2].data() + k_out,
+                          out.j[3].data() + k_out, out.j[4].data() + k_out, out.j[5].data() + k_out);
     std::int32_t* pt = out.point.data() + k_out;
-    for (int k = 0; k < q; ++k) {
-      const float iz = 1.f / CPZ[k];
-      const float gu = SU[k], gv = SV[k];
-      float a0, a1, a2, r;
-      if (kDepth) {
-        a0 = gu * iz;
-        a1 = gv * iz;
-        a2 = -(gu * CPX[k] + gv * CPY[k]) * iz * iz - 1.f;
-        r = S0[k] - CPZ[k];
-      } else {
-        a0 = -gu * iz;
-        a1 = -gv * iz;
-        a2 = (gu * CPX[k] + gv * CPY[k]) * iz * iz;
-        r = CI[k] - S0[k];
-      }
-      const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
-      const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
-      const float b2 = r02 * a0 + r12 * a1 + r22 * a2;
-      const float x = CX[k], y = CY[k], z = CZ[k];
-      outr[k] = r;
-      j0[k] = b0;
-      j1[k] = b1;
-      j2[k] = b2;
-      j3[k] = y * b2 - z * b1;
-      j4[k] = z * b0 - x * b2;
-      j5[k] = x * b1 - y * b0;
-      pt[k] = static_cast<std::int32_t>(s) + idx[k];
-    }
+    for (int k = 0; k < q; ++k) pt[k] = static_cast<std::int32_t>(s) + idx[k];
     k_out += q;
   }
   return k_out - out_begin;

@@ -21,13 +21,14 @@ namespace kernels {
 inline float logAtLeastOne(float y) {
   std::int32_t bits;
   std::memcpy(&bits, &y, sizeof(bits));
-  std::int32_t e = ((bits >> 23) & 0xff) - 127;
-  std::int32_t mbits = (bits & 0x007fffff) | 0x3f800000;
+  std::int32_t mbits = (bits & 0x007fffff) | 0x3f800000;  // m in [1, 2)
+  // m >= sqrt(2): halve m (exponent field - 1) and count it in e. Integer arithmetic only, no
+  // select, so that a loop over this function vectorises.
+  const std::int32_t big = static_cast<std::int32_t>(mbits > 0x3fb504f3);
+  mbits -= big << 23;
+  const std::int32_t e = ((bits >> 23) & 0xff) - 127 + big;
   float m;
   std::memcpy(&m, &mbits, sizeof(m));
-  const bool big = m > 1.41421356f;
-  m = big ? 0.5f * m : m;
-  e = big ? e + 1 : e;
   const float t = (m - 1.f) / (m + 1.f);
   const float t2 = t * t;
   const float s = 1.f + t2 * (1.f / 3.f + t2 * (1.f / 5.f + t2 * (1.f / 7.f + t2 * (1.f / 9.f))));
