@@ -199,17 +199,70 @@ TEST(Solver, LinearizeGradientIsTheCostDerivative) {
   EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(ne.H).eigenvalues().minCoeff(), 0.0);
 }
 
-TEST(Solver, ThreadsGiveTheSameResult) {
+TEST(Solver, ThreadsGiveBitIdenticalResults) {
   RenderedPair p;
   p.render();
   AlignOptions opt;
   const AlignResult one = align(*p.ref, *p.cur, opt);
-  opt.threads = 2;
-  const AlignResult two = align(*p.ref, *p.cur, opt);
-  ASSERT_TRUE(one.ok && two.ok);
-  // Only the order of float partial sums differs.
-  EXPECT_LT(((one.T_cur_ref.inverse() * two.T_cur_ref).log()).norm(), 1e-6);
-  EXPECT_TRUE(one.covariance.isApprox(two.covariance, 1e-3));
+  ASSERT_TRUE(one.ok);
+  ASSERT_GT(one.levels.back().points, 4096u);  // the finest level runs in parallel
+  for (int threads : {2, 3}) {
+    opt.threads = threads;
+    const AlignResult other = align(*p.ref, *p.cur, opt);
+    ASSERT_TRUE(other.ok);
+    // The passes sum over a fixed chunking in a fixed order, whatever the thread count.
+    EXPECT_EQ(one.T_cur_ref.matrix(), other.T_cur_ref.matrix()) << threads;
+    EXPECT_EQ(one.covariance, other.covariance) << threads;
+    EXPECT_EQ(one.iterations, other.iterations) << threads;
+  }
+}
+
+TEST(Solver, InterleavedAlignersOnOneThreadDoNotShareBuffers) {
+  RenderedPair p, q;
+  q.T_cur_ref = motion(-0.01, 0.02, 0.0, -1.0, 0.5, 2.0);
+  p.render();
+  q.render();
+  const AlignOptions opt;
+  const AlignResult ref_p = align(*p.ref, *p.cur, opt);
+  const AlignResult ref_q = align(*q.ref, *q.cur, opt);
+  Aligner a(*p.ref, *p.cur, opt);
+  Aligner b(*q.ref, *q.cur, opt);
+  // Linearising one and running the other in between must not disturb either.
+  a.linearize(1, SE3d());
+  const AlignResult rb = b.run(SE3d());
+  const AlignResult ra = a.run(SE3d());
+  EXPECT_EQ(ra.T_cur_ref.matrix(), ref_p.T_cur_ref.matrix());
+  EXPECT_EQ(rb.T_cur_ref.matrix(), ref_q.T_cur_ref.matrix());
+  EXPECT_EQ(ra.covariance, ref_p.covariance);
+}
+
+TEST(Solver, StepPixelToleranceSavesIterationsNotAccuracy) {
+  RenderedPair p;
+  p.render();
+  AlignOptions opt;
+  opt.step_pixel_tolerance = 0.0;
+  const AlignResult full = align(*p.ref, *p.cur, opt);
+  opt.step_pixel_tolerance = 0.1;
+  const AlignResult early = align(*p.ref, *p.cur, opt);
+  ASSERT_TRUE(full.ok && early.ok);
+  EXPECT_LT(early.iterations, full.iterations);
+  const Errors ef = errorOf(full.T_cur_ref, p.T_cur_ref), ee = errorOf(early.T_cur_ref, p.T_cur_ref);
+  EXPECT_LT(ee.trans_mm, 0.2) << ef.trans_mm;
+  EXPECT_LT(ee.rot_deg, 0.01) << ef.rot_deg;
+}
+
+TEST(Selection, GradientThresholdHalvesPerLevel) {
+  RenderedPair p;
+  p.render();
+  AlignOptions opt;
+  opt.min_gradient = 0.04f;
+  const AlignResult r = align(*p.ref, *p.cur, opt);
+  ASSERT_EQ(static_cast<int>(r.levels.size()), opt.levels);
+  for (const LevelStatistics& st : r.levels) {
+    SelectionParams sel;
+    sel.min_gradient = std::ldexp(opt.min_gradient, -st.level);
+    EXPECT_EQ(st.points, p.ref->referencePoints(st.level, sel).size()) << st.level;
+  }
 }
 
 TEST(Covariance, LeftIsTheAdjointTransportOfRight) {

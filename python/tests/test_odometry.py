@@ -199,8 +199,10 @@ def test_entropy_ratio_and_thresholds_decide_keyframes(synth_seq, synth_dir):
     assert never.results[1].entropy_ratio == 1.0
     eager = run_sequence(synth_seq, OdometryOptions(mode="keyframe",
                                                     keyframe_min_entropy_ratio=0.9999, **loose),
-                         max_frames=8, camera=cam)
-    # With a threshold just below 1 any growth of the uncertainty starts a new keyframe.
+                         max_frames=FRAMES, camera=cam)
+    # With a threshold just below 1 any growth of the uncertainty starts a new keyframe. Over a
+    # few slow frames the entropy need not grow (it varies by a few 0.1 % from frame to frame),
+    # so the whole sequence is tracked.
     ratios = [r.entropy_ratio for r in eager.results[2:] if not math.isnan(r.entropy_ratio)]
     assert sum(r.keyframe for r in eager.results) > 1
     for r in eager.results[1:]:

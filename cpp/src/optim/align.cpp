@@ -7,6 +7,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <array>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -67,6 +68,8 @@ void AlignOptions::validate() const {
           std::to_string(max_iterations_per_level[i]));
   if (!(step_tolerance >= 0) || !std::isfinite(step_tolerance)) bad("step_tolerance: expected a finite value >= 0");
   if (!(cost_tolerance >= 0) || !std::isfinite(cost_tolerance)) bad("cost_tolerance: expected a finite value >= 0");
+  if (!(step_pixel_tolerance >= 0) || !std::isfinite(step_pixel_tolerance))
+    bad("step_pixel_tolerance: expected a finite value >= 0");
   if (!finitePositive(lm_initial_lambda)) bad("lm_initial_lambda: expected a finite value > 0");
   if (!(lm_lambda_up > 1) || !std::isfinite(lm_lambda_up)) bad("lm_lambda_up: expected a finite value > 1");
   if (!(lm_lambda_down > 0 && lm_lambda_down < 1)) bad("lm_lambda_down: expected a value in (0, 1)");
@@ -99,6 +102,49 @@ void AlignOptions::validate() const {
 
 // ---------------------------------------------------------------------------------------------
 
+namespace {
+
+/// Buffers of one alignment, sized for the largest level seen. Kept between alignments on the
+/// same thread (see Lease): at 640x480 they hold several MB, and allocating them afresh for
+/// every frame costs page faults comparable to a whole level's evaluation.
+struct Workspace {
+  ResidualBuffer pbuf, dbuf;
+  std::vector<float> scratch, gathered;
+  std::vector<float> score_field;         // covariance: per-point score, 6 per point
+  std::vector<std::int32_t> pixel_index;  // covariance: pixel -> point with a score
+};
+
+/// Takes a Workspace from the calling thread's free list (or makes one) and returns it there
+/// when destroyed; concurrent Aligners each hold their own. At most two are kept per thread.
+class WorkspaceLease {
+ public:
+  WorkspaceLease() {
+    auto& pool = freeList();
+    if (pool.empty()) {
+      ws_ = std::make_unique<Workspace>();
+    } else {
+      ws_ = std::move(pool.back());
+      pool.pop_back();
+    }
+  }
+  ~WorkspaceLease() {
+    auto& pool = freeList();
+    if (pool.size() < 2) pool.push_back(std::move(ws_));
+  }
+  WorkspaceLease(const WorkspaceLease&) = delete;
+  WorkspaceLease& operator=(const WorkspaceLease&) = delete;
+  Workspace& get() { return *ws_; }
+
+ private:
+  static std::vector<std::unique_ptr<Workspace>>& freeList() {
+    thread_local std::vector<std::unique_ptr<Workspace>> pool;
+    return pool;
+  }
+  std::unique_ptr<Workspace> ws_;
+};
+
+}  // namespace
+
 struct Aligner::Impl {
   const RgbdFrame& ref;
   const RgbdFrame& cur;
@@ -106,16 +152,33 @@ struct Aligner::Impl {
   bool use_depth;
   PhotometricResidual photo_term;
   DepthResidual depth_term;
-  ResidualBuffer pbuf, dbuf;
+  // Chunk k of a level's reference points, [chunk_begin[k], chunk_end[k]), writes its valid
+  // residuals to [chunk_begin[k], chunk_begin[k] + chunk_np[k]) of pbuf (chunk_nd: dbuf): the
+  // buffers keep those gaps instead of being compacted, and every later pass runs over the
+  // chunks' segments, in parallel.
+  WorkspaceLease lease;
+  ResidualBuffer& pbuf = lease.get().pbuf;
+  ResidualBuffer& dbuf = lease.get().dbuf;
   std::vector<std::size_t> chunk_begin, chunk_end, chunk_np, chunk_nd;
+  std::vector<double> chunk_cost, chunk_dcost;  // trial cost per chunk (fused into evaluate)
+  std::vector<double> chunk_sum;                 // per-chunk partial sums of scalar passes
   std::vector<NormalEquations> parts;  // per-chunk partial sums of pass 2
-  std::vector<float> scratch;
-  std::vector<float> score_field;        // covariance: per-pixel score, 6 per pixel
-  std::vector<std::int32_t> pixel_index; // covariance: pixel -> slot in score_field
+  std::vector<float>& scratch = lease.get().scratch;
+  std::vector<float>& gathered = lease.get().gathered;
+  std::vector<float>& score_field = lease.get().score_field;
+  std::vector<std::int32_t>& pixel_index = lease.get().pixel_index;
   LevelContext ctx;
   int level = -1;
-  int chunks = 1;
-  std::unique_ptr<ThreadPool> pool;  // only with threads > 1
+  /// A step taken after the last evaluate without evaluating it (step_pixel_tolerance): the
+  /// buffers hold the residuals before it, and the covariance uses their linear prediction
+  /// after it, r + J delta, so that the scores are those at the final estimate.
+  float pending[6] = {0, 0, 0, 0, 0, 0};
+  /// Fixed number of chunks whatever the thread count: sums are formed chunk by chunk in a
+  /// fixed order, so results are bit-identical for any number of threads. More chunks than
+  /// threads, handed out dynamically: on a shared machine a thread that is descheduled holds
+  /// up only its current chunk.
+  static constexpr int kChunks = 16;
+  int chunks = kChunks;
 
   Impl(const RgbdFrame& r, const RgbdFrame& c, const AlignOptions& o)
       : ref(r), cur(c), opt(o), use_depth(o.geometric_weight > 0) {
@@ -129,23 +192,27 @@ struct Aligner::Impl {
     // The Student-t scale and weight describe one distribution: use the weight's nu.
     if (opt.weight.type == WeightFunction::StudentT) opt.scale.nu = opt.weight.param;
     if (opt.depth_weight.type == WeightFunction::StudentT) opt.depth_scale.nu = opt.depth_weight.param;
-    // More chunks than threads, handed out dynamically: on a shared machine a thread that is
-    // descheduled then holds up only its current chunk, not a fixed share of every pass.
-    chunks = opt.threads > 1 ? 8 * opt.threads : 1;
-    if (opt.threads > 1) pool = std::make_unique<ThreadPool>(opt.threads);
     chunk_begin.resize(chunks);
     chunk_end.resize(chunks);
-    chunk_np.resize(chunks);
-    chunk_nd.resize(chunks);
+    chunk_np.assign(chunks, 0);
+    chunk_nd.assign(chunks, 0);
+    chunk_cost.assign(chunks, 0.0);
+    chunk_dcost.assign(chunks, 0.0);
+    chunk_sum.assign(chunks, 0.0);
     parts.resize(chunks);
   }
 
-  SelectionParams selection() const { return {opt.min_gradient, use_depth}; }
+  /// Pixel selection of level l. Box-filter downsampling halves the noise of the intensity
+  /// gradient at every level while edges keep their gradient, so the threshold, set against the
+  /// noise at full resolution, is halved per level: the same share of noise-only pixels is
+  /// selected everywhere, and coarse levels keep the weak gradients that widen the basin of
+  /// convergence.
+  SelectionParams selection(int l) const { return {std::ldexp(opt.min_gradient, -l), use_depth}; }
 
   void setLevel(int l) {
     level = l;
     const PinholeCamera cam = ref.levelCamera(l);
-    ctx.ref = &ref.referencePoints(l, selection());
+    ctx.ref = &ref.referencePoints(l, selection(l));
     ctx.cur_intensity = &cur.intensityGradient(l);
     ctx.cur_depth = use_depth ? &cur.depthGradient(l) : nullptr;
     ctx.fx = static_cast<float>(cam.fx());
@@ -162,38 +229,73 @@ struct Aligner::Impl {
     }
   }
 
+  /// Runs f(k) for every chunk; levels with few points run serially (waking the workers
+  /// would cost more than the pass).
   template <class F>
   void parallelChunks(F&& f) {
-    if (pool) {
-      pool->run(chunks, f);
-      return;
-    }
-    for (int k = 0; k < chunks; ++k) f(k);
+    const bool small = ctx.ref == nullptr || ctx.ref->size() < 4096;
+    parallelFor(small ? 1 : opt.threads, chunks, f);
   }
 
-  /// Pass 1: residuals and Jacobians of every term at T, compacted into pbuf / dbuf.
-  void evaluate(const SE3d& T) {
+  const std::vector<std::size_t>& counts(const ResidualBuffer& buf) const {
+    return &buf == &pbuf ? chunk_np : chunk_nd;
+  }
+
+  /// Pass 1: residuals and Jacobians of every term at T into the chunks' segments. With
+  /// sigma > 0 the robust cost of each chunk at that (frozen) scale is formed in the same pass,
+  /// while the chunk's residuals are still in cache.
+  void evaluate(const SE3d& T, float sigma = -1.f, float depth_sigma = -1.f) {
     const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
     const Eigen::Vector3f t = T.translation().cast<float>();
+    std::fill(std::begin(pending), std::end(pending), 0.f);
     parallelChunks([&](int k) {
-      chunk_np[k] = photo_term.evaluate(ctx, R, t, chunk_begin[k], chunk_end[k], pbuf, chunk_begin[k]);
-      if (use_depth) chunk_nd[k] = depth_term.evaluate(ctx, R, t, chunk_begin[k], chunk_end[k], dbuf, chunk_begin[k]);
+      const std::size_t b = chunk_begin[k];
+      chunk_np[k] = photo_term.evaluate(ctx, R, t, b, chunk_end[k], pbuf, b);
+      if (sigma > 0) chunk_cost[k] = robustCost(pbuf, b, b + chunk_np[k], sigma, opt.weight, 1.0);
+      if (use_depth) {
+        chunk_nd[k] = depth_term.evaluate(ctx, R, t, b, chunk_end[k], dbuf, b);
+        if (depth_sigma > 0)
+          chunk_dcost[k] = robustCost(dbuf, b, b + chunk_nd[k], depth_sigma, opt.depth_weight, opt.geometric_weight);
+      }
     });
-    pbuf.count = compact(pbuf, chunk_np);
-    if (use_depth) dbuf.count = compact(dbuf, chunk_nd);
+    pbuf.count = 0;
+    dbuf.count = 0;
+    for (int k = 0; k < chunks; ++k) {
+      pbuf.count += chunk_np[k];
+      if (use_depth) dbuf.count += chunk_nd[k];
+    }
   }
 
-  std::size_t compact(ResidualBuffer& buf, const std::vector<std::size_t>& counts) {
+  /// The residual values of all segments, contiguous (for the start of the scale iteration
+  /// and the MAD estimate, which need order statistics).
+  const float* gatherResiduals(const ResidualBuffer& buf) {
+    const auto& cnt = counts(buf);
+    gathered.resize(buf.count);
     std::size_t n = 0;
     for (int k = 0; k < chunks; ++k) {
-      buf.move(n, chunk_begin[k], counts[k]);
-      n += counts[k];
+      std::copy_n(buf.r.data() + chunk_begin[k], cnt[k], gathered.data() + n);
+      n += cnt[k];
     }
-    return n;
+    return gathered.data();
   }
 
   float estimateSigma(const ResidualBuffer& buf, const ScaleOptions& so, float initial) {
-    return std::max(estimateScale(buf.r.data(), buf.count, so, scratch, initial), so.min_sigma);
+    if (so.type != ScaleEstimator::StudentT || buf.count == 0)
+      return std::max(estimateScale(buf.count ? gatherResiduals(buf) : nullptr, buf.count, so, scratch, initial),
+                      so.min_sigma);
+    const double start = (std::isfinite(initial) && initial > 0.f)
+                             ? static_cast<double>(initial)
+                             : studentTScaleStart(gatherResiduals(buf), buf.count, scratch);
+    const auto& cnt = counts(buf);
+    const float sigma = iterateStudentTScale(buf.count, start, so, [&](float inv_sigma) {
+      parallelChunks([&](int k) {
+        chunk_sum[k] = studentTScalePass(buf.r.data() + chunk_begin[k], cnt[k], inv_sigma, so.nu);
+      });
+      double total = 0;
+      for (int k = 0; k < chunks; ++k) total += chunk_sum[k];
+      return total;
+    });
+    return std::max(sigma, so.min_sigma);
   }
 
   /// Pass 2 over [b, e): weighted normal equations of one term. Lanes of 16 residuals are
@@ -258,45 +360,46 @@ struct Aligner::Impl {
   }
 
   NormalEquations accumulate(const ResidualBuffer& buf, float sigma, const RobustWeight& wf, double term_weight) {
+    const auto& cnt = counts(buf);
+    for (auto& p : parts) p = NormalEquations();
+    parallelChunks([&](int k) {
+      accumulateRange(buf, chunk_begin[k], chunk_begin[k] + cnt[k], sigma, wf, term_weight, parts[k]);
+    });
     NormalEquations total;
-    if (chunks == 1) {
-      accumulateRange(buf, 0, buf.count, sigma, wf, term_weight, total);
-    } else {
-      for (auto& p : parts) p = NormalEquations();
-      parallelChunks([&](int k) {
-        const std::size_t b = buf.count * static_cast<std::size_t>(k) / chunks;
-        const std::size_t e = buf.count * static_cast<std::size_t>(k + 1) / chunks;
-        accumulateRange(buf, b, e, sigma, wf, term_weight, parts[k]);
-      });
-      for (int k = 0; k < chunks; ++k) total += parts[k];  // fixed order: deterministic
-    }
+    for (int k = 0; k < chunks; ++k) total += parts[k];  // fixed order: deterministic
     total.symmetrize();
     return total;
   }
 
-  static double robustCost(const ResidualBuffer& buf, float sigma, const RobustWeight& wf, double term_weight) {
+  /// Robust cost sum_i rho(r_i / sigma) of buf over [b, e), times term_weight.
+  static double robustCost(const ResidualBuffer& buf, std::size_t b, std::size_t e, float sigma,
+                           const RobustWeight& wf, double term_weight) {
     const float inv = 1.f / sigma;
+    const float* r = buf.r.data();
     return kernels::dispatch(wf, [&](auto kern) {
       constexpr int L = 16;
       alignas(64) float lanes[L] = {};
-      std::size_t i = 0;
-      for (; i + L <= buf.count; i += L)
-        for (int l = 0; l < L; ++l) lanes[l] += kern.rho(buf.r[i + l] * inv);
+      std::size_t i = b;
+      for (; i + L <= e; i += L)
+        for (int l = 0; l < L; ++l) lanes[l] += kern.rho(r[i + l] * inv);
       double c = 0;
       for (int l = 0; l < L; ++l) c += lanes[l];
-      for (; i < buf.count; ++i) c += kern.rho(buf.r[i] * inv);
+      for (; i < e; ++i) c += kern.rho(r[i] * inv);
       return c * term_weight;
     });
   }
 
-  /// Data cost at the current buffers with frozen scales, normalised to `n_ref` residuals so
-  /// that points leaving the image do not look like a cost decrease.
-  double dataCost(float sigma, float depth_sigma, std::size_t n_ref, std::size_t nd_ref) const {
-    double c = pbuf.count ? robustCost(pbuf, sigma, opt.weight, 1.0) * static_cast<double>(n_ref) / pbuf.count : 0.0;
-    if (use_depth && dbuf.count)
-      c += robustCost(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight) * static_cast<double>(nd_ref) /
-           dbuf.count;
-    return c;
+  /// Data cost of the last evaluate (which must have been given the frozen scales), normalised
+  /// to `n_ref` residuals so that points leaving the image do not look like a cost decrease.
+  double dataCost(std::size_t n_ref, std::size_t nd_ref) const {
+    double c = 0, cd = 0;
+    for (int k = 0; k < chunks; ++k) {
+      c += chunk_cost[k];
+      cd += chunk_dcost[k];
+    }
+    double total = pbuf.count ? c * static_cast<double>(n_ref) / static_cast<double>(pbuf.count) : 0.0;
+    if (use_depth && dbuf.count) total += cd * static_cast<double>(nd_ref) / static_cast<double>(dbuf.count);
+    return total;
   }
 
   NormalEquations linearizeCurrent(float& sigma, float& depth_sigma) {
@@ -307,6 +410,32 @@ struct Aligner::Impl {
       ne += accumulate(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
     }
     return ne;
+  }
+
+  /// Largest image displacement, in pixels of the current level, that the right increment
+  /// delta applied at T causes on an evenly spaced sample of the reference points, to first
+  /// order: dp = R (v + w x P), d(u, v) = f (dp_xy / p_z - p_xy dp_z / p_z^2).
+  double stepPixels(const SE3d& T, const Vector6d& delta) const {
+    constexpr std::size_t kSamples = 64;
+    const ReferencePoints& pts = *ctx.ref;
+    const std::size_t n = pts.size();
+    if (n == 0) return 0.0;
+    const std::size_t stride = std::max<std::size_t>(1, n / kSamples);
+    const Eigen::Matrix3d R = T.rotationMatrix();
+    const Eigen::Vector3d t = T.translation();
+    const Eigen::Vector3d v = delta.head<3>(), w = delta.tail<3>();
+    double worst = 0.0;
+    for (std::size_t i = stride / 2; i < n; i += stride) {
+      const Eigen::Vector3d P(pts.x[i], pts.y[i], pts.z[i]);
+      const Eigen::Vector3d p = R * P + t;
+      if (!(p.z() > 1e-6)) continue;
+      const Eigen::Vector3d dp = R * (v + w.cross(P));
+      const double iz = 1.0 / p.z();
+      const double du = ctx.fx * (dp.x() - p.x() * dp.z() * iz) * iz;
+      const double dv = ctx.fy * (dp.y() - p.y() * dp.z() * iz) * iz;
+      worst = std::max(worst, std::sqrt(du * du + dv * dv));
+    }
+    return worst;
   }
 
   /// Prior on the right increment: e = log(T_prior^-1 T), cost 1/2 e^T L e, with
@@ -337,60 +466,88 @@ struct Aligner::Impl {
     const ReferencePoints& pts = *ctx.ref;
     const int w = ctx.cur_intensity->width(), h = ctx.cur_intensity->height();
     const std::size_t npix = static_cast<std::size_t>(w) * h;
+    const std::size_t n = pts.size();
     pixel_index.assign(npix, -1);
-    score_field.assign(6 * pts.size(), 0.f);
+    score_field.assign(6 * n, 0.f);
     auto scatter = [&](const ResidualBuffer& buf, float s, const RobustWeight& wf, double tw) {
+      const auto& cnt = counts(buf);
       const float inv = 1.f / s;
       const float scale = static_cast<float>(tw) * inv * inv;
-      for (std::size_t i = 0; i < buf.count; ++i) {
-        const std::int32_t p = buf.point[i];
-        const float r = buf.r[i];
-        const float wr = wf.weight(r * inv) * scale * r;
-        float* g = &score_field[6 * static_cast<std::size_t>(p)];
-        for (int a = 0; a < 6; ++a) g[a] += wr * buf.j[a][i];
-        pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = p;
-      }
+      kernels::dispatch(wf, [&](auto kern) {
+        // Chunks hold disjoint point ranges, so their writes never overlap.
+        parallelChunks([&](int k) {
+          const std::size_t e = chunk_begin[k] + cnt[k];
+          for (std::size_t i = chunk_begin[k]; i < e; ++i) {
+            const std::int32_t p = buf.point[i];
+            float r = buf.r[i];
+            for (int a = 0; a < 6; ++a) r += buf.j[a][i] * pending[a];
+            const float wr = kern.weight(r * inv) * scale * r;
+            float* g = &score_field[6 * static_cast<std::size_t>(p)];
+            for (int a = 0; a < 6; ++a) g[a] += wr * buf.j[a][i];
+            pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = p;
+          }
+        });
+      });
     };
     scatter(pbuf, sigma, opt.weight, 1.0);
     if (use_depth && dbuf.count >= 6) scatter(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
     // M = sum_i g_i h_i^T with h_i = sum_j k_ij g_j over the full window around i. The sum
     // over i is estimated from an evenly spaced subset of at most kCentres points, scaled
     // by (all points / subset): unbiased, and the cost no longer grows with the resolution.
-    constexpr std::size_t kCentres = 6000;
+    constexpr std::size_t kCentres = 3000;
     const float norm = static_cast<float>(radius + 1);
     float kw[9];
     for (int d = 0; d <= radius; ++d) kw[d] = 1.f - static_cast<float>(d) / norm;
-    std::size_t valid = 0;
-    for (std::size_t p = 0; p < pts.size(); ++p)
-      valid += pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] >= 0 ? 1 : 0;
+    auto has_score = [&](std::size_t p) { return pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] >= 0; };
+    // Points with a score, per chunk of the point range; the centres are every stride-th of
+    // them in point order, whatever the chunking.
+    std::vector<std::size_t> seen_before(chunks + 1, 0);
+    parallelChunks([&](int k) {
+      std::size_t c = 0;
+      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) c += has_score(p) ? 1 : 0;
+      seen_before[k + 1] = c;
+    });
+    for (int k = 0; k < chunks; ++k) seen_before[k + 1] += seen_before[k];
+    const std::size_t valid = seen_before[chunks];
     const std::size_t stride = std::max<std::size_t>(1, valid / kCentres);
     // Double accumulators: float sums of many products lost positive semi-definiteness.
-    double Md[36] = {};
-    std::size_t seen = 0, centres = 0;
-    for (std::size_t p = 0; p < pts.size(); ++p) {
-      const int u = pts.u[p], v = pts.v[p];
-      if (pixel_index[static_cast<std::size_t>(v) * w + u] < 0) continue;
-      if (seen++ % stride != 0) continue;
-      const float* gi = &score_field[6 * p];
-      double hs[6] = {0, 0, 0, 0, 0, 0};
-      for (int dv = -radius; dv <= radius; ++dv) {
-        const int vv = v + dv;
-        if (vv < 0 || vv >= h) continue;
-        const std::int32_t* row = &pixel_index[static_cast<std::size_t>(vv) * w];
-        const float kv = kw[dv < 0 ? -dv : dv];
-        for (int du = -radius; du <= radius; ++du) {
-          const int uu = u + du;
-          if (uu < 0 || uu >= w) continue;
-          const std::int32_t q = row[uu];
-          if (q < 0) continue;
-          const double k = static_cast<double>(kv * kw[du < 0 ? -du : du]);
-          const float* gj = &score_field[6 * static_cast<std::size_t>(q)];
-          for (int a = 0; a < 6; ++a) hs[a] += k * static_cast<double>(gj[a]);
+    std::vector<std::array<double, 36>> Mk(chunks);
+    std::vector<std::size_t> centres_k(chunks, 0);
+    parallelChunks([&](int k) {
+      std::array<double, 36>& Md = Mk[k];
+      Md.fill(0.0);
+      std::size_t seen = seen_before[k];
+      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) {
+        if (!has_score(p)) continue;
+        if (seen++ % stride != 0) continue;
+        const int u = pts.u[p], v = pts.v[p];
+        const float* gi = &score_field[6 * p];
+        float hs[6] = {0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+        for (int dv = -radius; dv <= radius; ++dv) {
+          const int vv = v + dv;
+          if (vv < 0 || vv >= h) continue;
+          const std::int32_t* row = &pixel_index[static_cast<std::size_t>(vv) * w];
+          const float kv = kw[dv < 0 ? -dv : dv];
+          for (int du = -radius; du <= radius; ++du) {
+            const int uu = u + du;
+            if (uu < 0 || uu >= w) continue;
+            const std::int32_t q = row[uu];
+            if (q < 0) continue;
+            const float kk = kv * kw[du < 0 ? -du : du];
+            const float* gj = &score_field[6 * static_cast<std::size_t>(q)];
+            for (int a = 0; a < 6; ++a) hs[a] += kk * gj[a];
+          }
         }
+        for (int a = 0; a < 6; ++a)
+          for (int c = 0; c < 6; ++c) Md[6 * a + c] += static_cast<double>(gi[a]) * static_cast<double>(hs[c]);
+        ++centres_k[k];
       }
-      for (int a = 0; a < 6; ++a)
-        for (int c = 0; c < 6; ++c) Md[6 * a + c] += static_cast<double>(gi[a]) * hs[c];
-      ++centres;
+    });
+    double Md[36] = {};
+    std::size_t centres = 0;
+    for (int k = 0; k < chunks; ++k) {  // fixed order: deterministic
+      for (int i = 0; i < 36; ++i) Md[i] += Mk[k][i];
+      centres += centres_k[k];
     }
     const Matrix6d X = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(Md);
     const double scale = centres ? static_cast<double>(valid) / static_cast<double>(centres) : 0.0;
@@ -474,10 +631,19 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
       const SE3d T_new = T * SE3d::exp(delta);
       st.costs.push_back(cost);
       st.step_norms.push_back(delta.norm());
-      m.evaluate(T_new);
+      if (opt.step_pixel_tolerance > 0 && m.stepPixels(T, delta) < opt.step_pixel_tolerance) {
+        // A sub-pixel-tolerance step changes neither the cost nor the estimate measurably:
+        // take it without the evaluation, whose cost is that of a whole iteration. The
+        // buffers (statistics, covariance) stay those at the previous estimate.
+        T = T_new;
+        for (int a = 0; a < 6; ++a) m.pending[a] = static_cast<float>(delta(a));
+        status = AlignStatus::Converged;
+        break;
+      }
+      m.evaluate(T_new, sigma, depth_sigma);
       const bool enough = m.pbuf.count >= min_res;
       const double cost_new =
-          enough ? m.dataCost(sigma, depth_sigma, n_ref, nd_ref) + prior.cost(T_new) : std::numeric_limits<double>::infinity();
+          enough ? m.dataCost(n_ref, nd_ref) + prior.cost(T_new) : std::numeric_limits<double>::infinity();
       if (cost_new <= cost) {
         T = T_new;
         const double decrease = cost - cost_new;
@@ -525,7 +691,10 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
   res.valid_ratio = pts.size() ? static_cast<double>(m.pbuf.count) / static_cast<double>(pts.size()) : 0.0;
   if (m.pbuf.count > 0) {
     std::size_t agree = 0;
-    for (std::size_t i = 0; i < m.pbuf.count; ++i) agree += std::abs(m.pbuf.r[i]) < opt.inlier_threshold ? 1 : 0;
+    for (int k = 0; k < m.chunks; ++k) {
+      const std::size_t e = m.chunk_begin[k] + m.chunk_np[k];
+      for (std::size_t i = m.chunk_begin[k]; i < e; ++i) agree += std::abs(m.pbuf.r[i]) < opt.inlier_threshold ? 1 : 0;
+    }
     res.inlier_ratio = static_cast<double>(agree) / static_cast<double>(m.pbuf.count);
   }
   if (status != AlignStatus::NonFiniteStep) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -110,25 +111,10 @@ double studentTStart(const float* r, std::size_t n, std::vector<float>& scratch)
 
 float estimateStudentTScale(const float* r, std::size_t n, const ScaleOptions& opt,
                             std::vector<float>& scratch, float initial_sigma) {
-  const double min_sigma = opt.min_sigma;
-  double sigma = (std::isfinite(initial_sigma) && initial_sigma > 0.f)
-                     ? static_cast<double>(initial_sigma)
-                     : studentTStart(r, n, scratch);
-  if (!(sigma > 0.0)) return opt.min_sigma;  // all residuals are zero
-  sigma = std::max(sigma, min_sigma);
-
-  const double nu = opt.nu;
-  const double inv_n = 1.0 / static_cast<double>(n);
-  for (int it = 0; it < opt.max_iterations; ++it) {
-    const float inv_sigma = static_cast<float>(1.0 / sigma);
-    const double mean_g = studentTPass(r, n, inv_sigma, opt.nu) * inv_n;
-    // Kerl et al. 2013, eq. 12, in the form sigma' = sigma * sqrt((nu + 1) * mean_g).
-    const double next = std::max(sigma * std::sqrt((nu + 1.0) * mean_g), min_sigma);
-    const bool converged = std::abs(next - sigma) <= static_cast<double>(opt.tolerance) * next;
-    sigma = next;
-    if (converged) break;
-  }
-  return static_cast<float>(sigma);
+  const double start = (std::isfinite(initial_sigma) && initial_sigma > 0.f)
+                           ? static_cast<double>(initial_sigma)
+                           : studentTStart(r, n, scratch);
+  return iterateStudentTScale(n, start, opt, [&](float inv_sigma) { return studentTPass(r, n, inv_sigma, opt.nu); });
 }
 
 float estimateMadScale(const float* r, std::size_t n, const ScaleOptions& opt,
@@ -140,6 +126,35 @@ float estimateMadScale(const float* r, std::size_t n, const ScaleOptions& opt,
 }
 
 }  // namespace
+
+double studentTScalePass(const float* r, std::size_t n, float inv_sigma, float nu) {
+  return studentTPass(r, n, inv_sigma, nu);
+}
+
+double studentTScaleStart(const float* r, std::size_t n, std::vector<float>& scratch) {
+  return n == 0 ? 0.0 : studentTStart(r, n, scratch);
+}
+
+float iterateStudentTScale(std::size_t n, double start, const ScaleOptions& opt,
+                           const std::function<double(float)>& pass) {
+  if (n == 0) return opt.min_sigma;
+  const double min_sigma = opt.min_sigma;
+  double sigma = start;
+  if (!(sigma > 0.0)) return opt.min_sigma;  // all residuals are zero
+  sigma = std::max(sigma, min_sigma);
+  const double nu = opt.nu;
+  const double inv_n = 1.0 / static_cast<double>(n);
+  for (int it = 0; it < opt.max_iterations; ++it) {
+    const float inv_sigma = static_cast<float>(1.0 / sigma);
+    const double mean_g = pass(inv_sigma) * inv_n;
+    // Kerl et al. 2013, eq. 12, in the form sigma' = sigma * sqrt((nu + 1) * mean_g).
+    const double next = std::max(sigma * std::sqrt((nu + 1.0) * mean_g), min_sigma);
+    const bool converged = std::abs(next - sigma) <= static_cast<double>(opt.tolerance) * next;
+    sigma = next;
+    if (converged) break;
+  }
+  return static_cast<float>(sigma);
+}
 
 void RobustWeight::validate() const {
   const char* meaning = nullptr;

@@ -34,6 +34,13 @@ enum class AlignStatus {
 };
 const char* toString(AlignStatus s);
 
+/// The scale estimator's defaults inside the alignment (see AlignOptions::scale).
+inline ScaleOptions alignScaleDefaults() {
+  ScaleOptions s;
+  s.tolerance = 1e-3f;
+  return s;
+}
+
 /// Every option of the alignment, with defaults that work on TUM RGB-D data at 640x480.
 struct AlignOptions {
   // Pyramid.
@@ -46,18 +53,24 @@ struct AlignOptions {
   std::vector<int> max_iterations_per_level;  ///< optional, index = level
   double step_tolerance = 1e-5;               ///< stop when ||delta|| (m, rad) is below this
   double cost_tolerance = 1e-4;               ///< stop when the relative cost decrease is below this
+  /// Stop a level, without evaluating the step, when the step would move no sampled reference
+  /// point by more than this many pixels of that level; the step is still applied. 0 = off.
+  double step_pixel_tolerance = 0.1;
   double lm_initial_lambda = 1e-4;            ///< Levenberg-Marquardt: initial damping
   double lm_lambda_up = 4.0;                  ///< factor on rejection
   double lm_lambda_down = 1.0 / 3.0;          ///< factor on acceptance
   double lm_max_lambda = 1e8;                 ///< give up the level beyond this damping
   // Photometric term.
   RobustWeight weight{WeightFunction::StudentT, 5.f};
-  ScaleOptions scale;                 ///< scale estimator of the photometric residuals
-  float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255)
+  /// Scale estimator of the photometric residuals. The IRLS loop re-estimates the scale at every
+  /// linearisation, warm-started from the last one, so a relative tolerance of 1e-3 suffices:
+  /// a 0.1 % error in sigma changes the weights by less than 0.2 %.
+  ScaleOptions scale = alignScaleDefaults();
+  float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255) at level 0, halved per level
   // Geometric term.
   double geometric_weight = 0.0;  ///< relative weight of the depth residual; 0 = photometric only
   RobustWeight depth_weight{WeightFunction::StudentT, 5.f};
-  ScaleOptions depth_scale;
+  ScaleOptions depth_scale = alignScaleDefaults();
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
   // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
   Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();

@@ -6,9 +6,11 @@
 /// (busy-waiting barriers made two threads ten times slower than one on a loaded machine).
 #pragma once
 
+#include <algorithm>
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -35,6 +37,20 @@ class ThreadPool {
 
   int threads() const { return static_cast<int>(workers_.size()) + 1; }
 
+  /// The calling thread's own pool of `threads` threads, created on first use and kept for the
+  /// life of the thread (recreated when another size is asked for): frame preparation and
+  /// alignment run many short passes per frame, and starting threads for each would cost more
+  /// than the passes. Each calling thread has its own pool, so threads that align different
+  /// frames never share one. Not for use from inside a job of the same pool.
+  static ThreadPool& local(int threads) {
+    thread_local std::unique_ptr<ThreadPool> pool;
+    if (!pool || pool->threads() != threads) {
+      pool.reset();
+      pool = std::make_unique<ThreadPool>(threads);
+    }
+    return *pool;
+  }
+
   /// Calls f(k) for every k in [0, n), on the calling thread and the workers; returns when
   /// all calls have finished. Not reentrant. No allocation: the job is passed by address.
   template <class F>
@@ -49,13 +65,17 @@ class ThreadPool {
       job_ = job;
       n_ = n;
       next_.store(0, std::memory_order_relaxed);
-      active_ = static_cast<int>(workers_.size());
+      active_.store(static_cast<int>(workers_.size()), std::memory_order_relaxed);
       generation_.fetch_add(1, std::memory_order_release);
     }
     cv_work_.notify_all();
     work(job, n);
+    // The workers usually finish within microseconds of the caller: wait for them by polling
+    // first, since a blocked caller pays a wake-up latency of tens of microseconds per pass.
+    for (int i = 0; i < 20000 && active_.load(std::memory_order_acquire) != 0; ++i)
+      if (i >= 64) std::this_thread::yield();
     std::unique_lock<std::mutex> lock(m_);
-    cv_done_.wait(lock, [this] { return active_ == 0; });
+    cv_done_.wait(lock, [this] { return active_.load(std::memory_order_acquire) == 0; });
     job_ = Job{};
   }
 
@@ -86,9 +106,10 @@ class ThreadPool {
         n = n_;
       }
       if (job.fn) work(job, n);
-      {
+      if (active_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
+        // Under the mutex: the caller either has not checked the count yet or already waits.
         std::lock_guard<std::mutex> lock(m_);
-        if (--active_ == 0) cv_done_.notify_one();
+        cv_done_.notify_one();
       }
     }
   }
@@ -98,10 +119,33 @@ class ThreadPool {
   std::condition_variable cv_work_, cv_done_;
   Job job_;
   int n_ = 0;
-  int active_ = 0;
+  std::atomic<int> active_{0};
   bool stop_ = false;
   std::atomic<int> next_{0};
   std::atomic<std::uint64_t> generation_{0};
 };
+
+/// Calls f(k) for k in [0, n): serially when threads <= 1 or n <= 1, otherwise on the calling
+/// thread's pool (ThreadPool::local). f must be safe to call concurrently for different k.
+template <class F>
+void parallelFor(int threads, int n, F&& f) {
+  if (threads <= 1 || n <= 1) {
+    for (int k = 0; k < n; ++k) f(k);
+    return;
+  }
+  ThreadPool::local(threads).run(n, f);
+}
+
+/// Splits [0, count) into `parts` contiguous ranges and calls f(begin, end) for each, in
+/// parallel as parallelFor. parts is clamped to [1, count].
+template <class F>
+void parallelRanges(int threads, int parts, int count, F&& f) {
+  parts = std::max(1, std::min(parts, count));
+  parallelFor(threads, parts, [&](int k) {
+    const int b = static_cast<int>(static_cast<long long>(count) * k / parts);
+    const int e = static_cast<int>(static_cast<long long>(count) * (k + 1) / parts);
+    f(b, e);
+  });
+}
 
 }  // namespace densevo

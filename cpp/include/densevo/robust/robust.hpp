@@ -28,6 +28,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -276,6 +277,18 @@ struct ScaleOptions {
 /// r is null while n > 0 (StudentT, MAD; Fixed does not read r).
 float estimateScale(const float* r, std::size_t n, const ScaleOptions& opt,
                     std::vector<float>& scratch, float initial_sigma = -1.f);
+
+/// Building blocks of the StudentT estimate for residuals that are not one contiguous array
+/// (e.g. spread over the chunks of a parallel pass); estimateScale is built from them.
+/// studentTScalePass: sum_i u_i^2 / (nu + u_i^2), u_i = r_i * inv_sigma, over r[0..n).
+double studentTScalePass(const float* r, std::size_t n, float inv_sigma, float nu);
+/// studentTScaleStart: the robust start of estimateScale (MAD of an evenly strided subsample,
+/// or the mean |r_i|); 0 when every residual is 0 or n == 0.
+double studentTScaleStart(const float* r, std::size_t n, std::vector<float>& scratch);
+/// iterateStudentTScale: the fixed-point iteration of estimateScale from `start` over n
+/// residuals, where pass(inv_sigma) returns studentTScalePass summed over all of them.
+float iterateStudentTScale(std::size_t n, double start, const ScaleOptions& opt,
+                           const std::function<double(float)>& pass);
 
 /// Parses a weight-function name: "l2", "huber", "laplace" (or "l1"), "cauchy", "tukey",
 /// "student_t" (or "t"). Case-insensitive; '-' is accepted for '_'. Throws
