@@ -76,7 +76,9 @@ int main(int argc, char** argv) {
       di.row_stride = 2 * W;
       di.pixel_stride = 2;
       auto a = Clock::now();
-      auto cur = std::make_unique<RgbdFrame>(cam, ci, di);
+      FrameOptions fo;
+      fo.threads = opt.threads;  // frame preparation on as many threads as the alignment
+      auto cur = std::make_unique<RgbdFrame>(cam, ci, di, fo);
       // Preparation as a tracker needs it: the current frame's gradients on every level used
       // (its reference points are built when it becomes the reference, inside align).
       for (int l = opt.finest_level; l < opt.levels; ++l) cur->intensityGradient(l);

@@ -9,6 +9,9 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
+#include <limits>
+#include <string>
 #include <vector>
 
 using namespace densevo;
@@ -176,4 +179,227 @@ TEST(Pyramid, BinomialSmoothingKernel) {
   Image<float> C(6, 4, 0.3f);
   const Image<float> SC = smoothBinomial(C.view());
   for (std::size_t i = 0; i < SC.size(); ++i) EXPECT_FLOAT_EQ(SC.data()[i], 0.3f);  // borders replicate
+}
+
+// ------------------------------------------------------------------ threads and fused passes
+
+namespace {
+
+template <class T>
+bool bitIdentical(const Image<T>& a, const Image<T>& b) {
+  return a.width() == b.width() && a.height() == b.height() &&
+         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+
+template <class V>
+bool bitIdenticalVec(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
+}
+
+bool samePoints(const ReferencePoints& a, const ReferencePoints& b) {
+  return bitIdenticalVec(a.x, b.x) && bitIdenticalVec(a.y, b.y) && bitIdenticalVec(a.z, b.z) &&
+         bitIdenticalVec(a.intensity, b.intensity) && bitIdenticalVec(a.u, b.u) && bitIdenticalVec(a.v, b.v);
+}
+
+/// A rendered 320x240 view as raw camera data: uint8 RGB (three different channels) and uint16
+/// depth at 5000 units per metre with holes, so conversion, depth validity and the depth
+/// discontinuity rules of undistortion are all exercised.
+struct RawFrame {
+  int w = 320, h = 240;
+  std::vector<std::uint8_t> rgb;
+  std::vector<std::uint16_t> depth;
+  RawFrame() {
+    const PinholeCamera pin = test::testCamera(w, h);
+    Image<float> I, Z;
+    test::BoxScene().render(pin, SE3d::exp((Eigen::Matrix<double, 6, 1>() << 0.05, -0.02, 0.1, 0.03, -0.05, 0.02).finished()), I, Z, 1);
+    rgb.resize(static_cast<std::size_t>(3 * w * h));
+    depth.resize(static_cast<std::size_t>(w * h));
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const std::size_t i = static_cast<std::size_t>(y * w + x);
+        const float v = I(x, y);
+        rgb[3 * i] = static_cast<std::uint8_t>(std::lround(255.f * v));
+        rgb[3 * i + 1] = static_cast<std::uint8_t>(std::lround(255.f * (1.f - v)));
+        rgb[3 * i + 2] = static_cast<std::uint8_t>((x * 7 + y * 3) & 255);
+        const bool hole = ((x / 9 + y / 7) % 11) == 0;  // scattered missing depth
+        const float z = Z(x, y) + (x > w / 2 ? 0.5f : 0.f);  // a depth discontinuity
+        depth[i] = hole || !std::isfinite(z) ? 0 : static_cast<std::uint16_t>(std::lround(5000.f * z));
+      }
+  }
+  ColorInput color() const {
+    ColorInput ci;
+    ci.data = rgb.data();
+    ci.width = w;
+    ci.height = h;
+    ci.channels = 3;
+    ci.row_stride = 3 * w;
+    ci.pixel_stride = 3;
+    return ci;
+  }
+  DepthInput depthInput() const {
+    DepthInput di;
+    di.data = depth.data();
+    di.width = w;
+    di.height = h;
+    di.row_stride = 2 * w;
+    di.pixel_stride = 2;
+    return di;
+  }
+};
+
+PinholeCamera distortedCamera(int w, int h) {
+  const PinholeCamera pin = test::testCamera(w, h);
+  return PinholeCamera(pin.fx(), pin.fy(), pin.cx(), pin.cy(), w, h, Distortion{0.2624, -0.9531, -0.0054, 0.0026, 1.1633});
+}
+
+}  // namespace
+
+TEST(FrameThreads, EveryLevelIsBitIdenticalForAnyThreadCount) {
+  const RawFrame raw;
+  const PinholeCamera cam = distortedCamera(raw.w, raw.h);
+  ASSERT_TRUE(cam.undistortMap() != nullptr);
+  for (bool smooth : {false, true}) {
+    FrameOptions o1;
+    o1.smooth = smooth;
+    const RgbdFrame f1(cam, raw.color(), raw.depthInput(), o1);
+    for (int threads : {2, 3}) {
+      FrameOptions on = o1;
+      on.threads = threads;
+      const RgbdFrame fn(cam, raw.color(), raw.depthInput(), on);
+      EXPECT_EQ(f1.validDepthRatio(), fn.validDepthRatio());
+      for (int l = 0; l < f1.maxLevels(); ++l) {
+        SCOPED_TRACE("threads " + std::to_string(threads) + " level " + std::to_string(l));
+        EXPECT_TRUE(bitIdentical(f1.intensity(l), fn.intensity(l)));
+        EXPECT_TRUE(bitIdentical(f1.depth(l), fn.depth(l)));
+        EXPECT_TRUE(bitIdentical(f1.intensityGradient(l), fn.intensityGradient(l)));
+        EXPECT_TRUE(bitIdentical(f1.depthGradient(l), fn.depthGradient(l)));
+        for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}})
+          EXPECT_TRUE(samePoints(f1.referencePoints(l, p), fn.referencePoints(l, p)));
+      }
+    }
+    // Not a vacuous comparison: the frame has valid and missing depth and selected points.
+    EXPECT_GT(f1.validDepthRatio(), 0.5f);
+    EXPECT_LT(f1.validDepthRatio(), 0.99f);
+    EXPECT_GT(f1.referencePoints(0, {0.02f, false}).size(), 1000u);
+  }
+}
+
+TEST(FrameThreads, FusedUndistortionEqualsConvertThenUndistort) {
+  const RawFrame raw;
+  const PinholeCamera cam = distortedCamera(raw.w, raw.h);
+  const UndistortMap& map = *cam.undistortMap();
+  const Image<float> gray = intensityFromColor(raw.color());
+  const Image<float> I_ref = undistortIntensity(gray.view(), map);
+  // uint16 packed, float32 packed (with out-of-range values) and a strided uint16 view.
+  const Image<float> z_float = depthFromInput(raw.depthInput(), 0.f, 1e9f);
+  std::vector<float> zf(z_float.data(), z_float.data() + z_float.size());
+  zf[5] = -1.f;
+  zf[7] = std::numeric_limits<float>::infinity();
+  DepthInput dfl;
+  dfl.type = DepthInput::Type::Float32;
+  dfl.data = zf.data();
+  dfl.width = raw.w;
+  dfl.height = raw.h;
+  dfl.row_stride = 4 * raw.w;
+  dfl.pixel_stride = 4;
+  std::vector<std::uint16_t> padded(static_cast<std::size_t>(2 * raw.w * raw.h), 7);
+  for (std::size_t i = 0; i < raw.depth.size(); ++i) padded[2 * i] = raw.depth[i];
+  DepthInput dst = raw.depthInput();
+  dst.data = padded.data();
+  dst.row_stride = 4 * raw.w;
+  dst.pixel_stride = 4;
+  for (const DepthInput& di : {raw.depthInput(), dfl, dst}) {
+    const Image<float> Z_ref = undistortDepth(depthFromInput(di, 0.3f, 4.f).view(), map);
+    std::size_t valid_ref = 0;
+    for (std::size_t i = 0; i < Z_ref.size(); ++i) valid_ref += std::isnan(Z_ref.data()[i]) ? 0 : 1;
+    EXPECT_GT(valid_ref, Z_ref.size() / 4);
+    EXPECT_LT(valid_ref, Z_ref.size());
+    for (int threads : {1, 2}) {
+      Image<float> I, Z;
+      const std::size_t valid = undistortFrame(gray.view(), di, map, 0.3f, 4.f, I, Z, threads);
+      EXPECT_TRUE(bitIdentical(I, I_ref));
+      EXPECT_TRUE(bitIdentical(Z, Z_ref));
+      EXPECT_EQ(valid, valid_ref);
+      EXPECT_EQ(valid, countValid(Z.view(), threads));
+    }
+  }
+  Image<float> I, Z;
+  const Image<float> small(10, 10, 0.f);
+  EXPECT_THROW(undistortFrame(small.view(), raw.depthInput(), map, 0.3f, 4.f, I, Z), std::invalid_argument);
+}
+
+TEST(FrameThreads, ParallelPassesEqualSerialOnes) {
+  const RawFrame raw;
+  const Image<float> I = intensityFromColor(raw.color());
+  const Image<float> Z = depthFromInput(raw.depthInput(), 0.1f, 10.f);
+  for (int threads : {2, 5}) {
+    EXPECT_TRUE(bitIdentical(intensityFromColor(raw.color(), threads), I));
+    EXPECT_TRUE(bitIdentical(depthFromInput(raw.depthInput(), 0.1f, 10.f, threads), Z));
+    EXPECT_TRUE(bitIdentical(smoothBinomial(I.view(), threads), smoothBinomial(I.view())));
+    EXPECT_TRUE(bitIdentical(downsampleIntensity(I.view(), threads), downsampleIntensity(I.view())));
+    EXPECT_TRUE(bitIdentical(downsampleDepth(Z.view(), threads), downsampleDepth(Z.view())));
+    EXPECT_TRUE(bitIdentical(valueAndGradient(Z.view(), threads), valueAndGradient(Z.view())));
+  }
+}
+
+TEST(FrameThreads, ReferenceSelectionEqualsAPlainScan) {
+  const RawFrame raw;
+  const PinholeCamera cam = test::testCamera(raw.w, raw.h);
+  const Image<float> I = intensityFromColor(raw.color());
+  const Image<float> Z = depthFromInput(raw.depthInput(), 0.1f, 10.f);
+  for (const SelectionParams p : {SelectionParams{0.03f, false}, SelectionParams{0.03f, true}, SelectionParams{0.f, false}}) {
+    // The selection rule written out pixel by pixel, appending as it goes.
+    ReferencePoints ref;
+    for (int v = 1; v < raw.h - 1; ++v)
+      for (int u = 1; u < raw.w - 1; ++u) {
+        const float z = Z(u, v);
+        if (std::isnan(z)) continue;
+        const float gx = 0.5f * (I(u + 1, v) - I(u - 1, v));
+        const float gy = 0.5f * (I(u, v + 1) - I(u, v - 1));
+        bool keep = gx * gx + gy * gy >= p.min_gradient * p.min_gradient;
+        if (!keep && p.depth_term && u % 2 == 0 && v % 2 == 0)
+          keep = std::isfinite(Z(u + 1, v) - Z(u - 1, v)) && std::isfinite(Z(u, v + 1) - Z(u, v - 1));
+        if (!keep) continue;
+        ref.x.push_back((static_cast<float>(u) - static_cast<float>(cam.cx())) * static_cast<float>(1.0 / cam.fx()) * z);
+        ref.y.push_back((static_cast<float>(v) - static_cast<float>(cam.cy())) * static_cast<float>(1.0 / cam.fy()) * z);
+        ref.z.push_back(z);
+        ref.intensity.push_back(I(u, v));
+        ref.u.push_back(u);
+        ref.v.push_back(v);
+      }
+    EXPECT_GT(ref.size(), 1000u);
+    for (int threads : {1, 2, 7}) {
+      SCOPED_TRACE("threads " + std::to_string(threads));
+      EXPECT_TRUE(samePoints(selectReferencePoints(I.view(), Z.view(), cam, p, threads), ref));
+    }
+  }
+}
+
+TEST(FrameThreads, OptionsAndErrorsDoNotDependOnThreads) {
+  FrameOptions o;
+  o.threads = 0;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+  o.threads = 257;
+  EXPECT_THROW(o.validate(), std::invalid_argument);
+  o.threads = 256;
+  EXPECT_NO_THROW(o.validate());
+  // The error names the first non-finite intensity in raster order, as a serial scan would.
+  Image<float> I(320, 240, 0.5f);
+  I(10, 200) = NAN;
+  I(300, 100) = INFINITY;
+  ColorInput ci;
+  ci.type = ColorInput::Type::Float32;
+  ci.data = reinterpret_cast<const std::uint8_t*>(I.data());
+  ci.width = 320;
+  ci.height = 240;
+  ci.row_stride = 320 * 4;
+  ci.pixel_stride = 4;
+  for (int threads : {1, 2, 4}) {
+    try {
+      intensityFromColor(ci, threads);
+      ADD_FAILURE() << "no exception";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("at (300, 100)"), std::string::npos) << e.what();
+    }
+  }
 }

@@ -171,7 +171,7 @@ std::string optionsRepr(const AlignOptions& o) {
     for (size_t i = 0; i < o.max_iterations_per_level.size(); ++i) os << (i ? ", " : "") << o.max_iterations_per_level[i];
     os << "]";
   }
-  os << ", step_tolerance=" << o.step_tolerance << ", cost_tolerance=" << o.cost_tolerance << ", weight='"
+  os << ", step_tolerance=" << o.step_tolerance << ", step_pixel_tolerance=" << o.step_pixel_tolerance << ", cost_tolerance=" << o.cost_tolerance << ", weight='"
      << toString(o.weight.type) << "', weight_param=" << o.weight.param << ", scale_estimator='"
      << toString(o.scale.type) << "', min_gradient=" << o.min_gradient << ", geometric_weight=" << o.geometric_weight;
   if (o.geometric_weight > 0)
@@ -261,10 +261,10 @@ NB_MODULE(_core, m) {
   // ---------------------------------------------------------------- Frame
   nb::class_<RgbdFrame>(m, "RgbdFrame",
                         "An RGB-D frame, undistorted once; its pyramid, gradients and reference points are built "
-                        "on first use and kept.")
+                        "on first use and kept; `threads` prepare it (results do not depend on it).")
       .def("__init__",
            [](RgbdFrame* self, nb::handle image, nb::handle depth, const PinholeCamera& camera, double depth_scale,
-              float min_depth, float max_depth, bool smooth) {
+              float min_depth, float max_depth, bool smooth, int threads) {
              const AnyArray img = asArray(image, "image");
              const AnyArray dep = asArray(depth, "depth");
              const ColorInput ci = colorInput(img);
@@ -273,6 +273,8 @@ NB_MODULE(_core, m) {
              fo.min_depth = min_depth;
              fo.max_depth = max_depth;
              fo.smooth = smooth;
+             fo.threads = threads;
+             fo.validate();  // ValueError naming the option before any array is read
              if (ci.width != di.width || ci.height != di.height)
                valueError("depth: shape (" + std::to_string(di.height) + ", " + std::to_string(di.width) +
                           ") does not match image shape (" + std::to_string(ci.height) + ", " + std::to_string(ci.width) + ")");
@@ -284,7 +286,7 @@ NB_MODULE(_core, m) {
              new (self) RgbdFrame(camera, ci, di, fo);
            },
            "image"_a, "depth"_a, "camera"_a, "depth_scale"_a = 5000.0, "min_depth"_a = 0.1f, "max_depth"_a = 10.0f,
-           "smooth"_a = false)
+           "smooth"_a = false, "threads"_a = 1)
       .def_prop_ro("width", &RgbdFrame::width)
       .def_prop_ro("height", &RgbdFrame::height)
       .def_prop_ro("camera", &RgbdFrame::camera)
@@ -327,6 +329,7 @@ NB_MODULE(_core, m) {
       .def_rw("max_iterations", &AlignOptions::max_iterations)
       .def_rw("max_iterations_per_level", &AlignOptions::max_iterations_per_level)
       .def_rw("step_tolerance", &AlignOptions::step_tolerance)
+      .def_rw("step_pixel_tolerance", &AlignOptions::step_pixel_tolerance)
       .def_rw("cost_tolerance", &AlignOptions::cost_tolerance)
       .def_rw("lm_initial_lambda", &AlignOptions::lm_initial_lambda)
       .def_rw("lm_lambda_up", &AlignOptions::lm_lambda_up)

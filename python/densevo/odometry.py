@@ -583,11 +583,13 @@ class Odometry:
         return self._ref_index
 
     def make_frame(self, image: np.ndarray, depth: np.ndarray) -> RgbdFrame:
-        """An :class:`RgbdFrame` with this odometry's camera and depth settings (thread-safe)."""
+        """An :class:`RgbdFrame` with this odometry's camera and depth settings, prepared on as
+        many threads as the alignment uses (thread-safe)."""
         o = self._options
         return RgbdFrame(
             image, depth, self._camera, depth_scale=float(o.depth_scale),
             min_depth=float(o.min_depth), max_depth=float(o.max_depth),
+            threads=int(self._align.threads),
         )
 
     def _velocity(self) -> np.ndarray:

@@ -1,6 +1,10 @@
 #include "densevo/image/pyramid.hpp"
 
+#include "densevo/optim/thread_pool.hpp"
+
 #include <algorithm>
+#include <atomic>
+#include <climits>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -11,210 +15,360 @@ namespace densevo {
 
 namespace {
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+/// Below this many pixels a pass runs serially: waking the pool's workers costs tens of
+/// microseconds, about what such a pass takes on one core.
+constexpr std::size_t kMinParallelPixels = 32768;
+
+/// Calls f(row_begin, row_end) over [0, rows): once serially, or on several ranges (four per
+/// thread, so a descheduled thread on a shared machine delays only a small part).
+template <class F>
+void forRows(int threads, int rows, std::size_t pixels, F&& f) {
+  threads = std::clamp(threads, 1, 256);
+  if (threads == 1 || rows < 2 || pixels < kMinParallelPixels) {
+    f(0, rows);
+    return;
+  }
+  parallelRanges(threads, 4 * threads, rows, f);
 }
 
-Image<float> intensityFromColor(const ColorInput& in) {
+std::size_t pixelCount(int w, int h) { return static_cast<std::size_t>(std::max(w, 0)) * static_cast<std::size_t>(std::max(h, 0)); }
+
+/// Records the first failing pixel in raster order across concurrently processed row ranges:
+/// every range stops at its own first failure and the smallest index wins, so the error
+/// reported is the one a serial pass would have thrown.
+struct FirstFailure {
+  std::atomic<long long> index{LLONG_MAX};
+  void record(long long i) {
+    long long cur = index.load(std::memory_order_relaxed);
+    while (i < cur && !index.compare_exchange_weak(cur, i, std::memory_order_relaxed)) {
+    }
+  }
+  bool any() const { return index.load(std::memory_order_relaxed) != LLONG_MAX; }
+};
+
+// ------------------------------------------------------------------ depth sources
+// Each loads the 2x2 raw neighbourhood whose top-left pixel has packed index b, as metres with
+// missing depth as NaN.
+
+/// Already converted float depth (stride in elements).
+struct FloatDepthSource {
+  const float* data;
+  std::ptrdiff_t stride;
+  void load(std::int32_t b, float q[4]) const {
+    const float* p = data + b;
+    q[0] = p[0];
+    q[1] = p[1];
+    q[2] = p[stride];
+    q[3] = p[stride + 1];
+  }
+};
+
+/// Packed raw float32 depth (metres), range-checked exactly as depthFromInput does.
+struct Float32DepthSource {
+  const std::uint8_t* data;
+  std::ptrdiff_t row_bytes;
+  float min_depth, max_depth;
+  void load(std::int32_t b, float q[4]) const {
+    const std::uint8_t* p = data + 4 * static_cast<std::ptrdiff_t>(b);
+    std::memcpy(&q[0], p, 2 * sizeof(float));
+    std::memcpy(&q[2], p + row_bytes, 2 * sizeof(float));
+    for (int k = 0; k < 4; ++k) q[k] = ((q[k] >= min_depth) & (q[k] <= max_depth)) ? q[k] : kNaN;
+  }
+};
+
+/// One undistorted depth pixel from its raw 2x2 neighbourhood (see undistortDepth).
+template <class Src>
+inline float undistortDepthPixel(const Src& src, std::int32_t b, float ax, float ay) {
+  float q[4];
+  src.load(b, q);
+  const float a = q[0], bb = q[1], c = q[2], d = q[3];
+  // NaN (missing) fails every comparison, so "all valid and within 2 %" is false then.
+  const float lo = std::min(std::min(a, bb), std::min(c, d));
+  const float hi = std::max(std::max(a, bb), std::max(c, d));
+  const bool all_valid = (a == a) & (bb == bb) & (c == c) & (d == d);
+  if (all_valid && hi - lo <= 0.02f * lo) {
+    const float top = a + ax * (bb - a);
+    const float bot = c + ax * (d - c);
+    return top + ay * (bot - top);
+  }
+  return q[(ay >= 0.5f ? 2 : 0) + (ax >= 0.5f ? 1 : 0)];  // nearest raw pixel
+}
+
+/// One undistorted intensity pixel (see undistortIntensity); raw is packed.
+inline float undistortIntensityPixel(const ImageView<const float>& raw, const UndistortMap& map, std::size_t i,
+                                     float xmax, float ymax) {
+  const std::int32_t b = map.base[i];
+  if (b >= 0) {
+    const float* p = raw.data + b;
+    const std::ptrdiff_t stride = raw.stride;
+    const float ax = map.ax[i], ay = map.ay[i];
+    const float top = p[0] + ax * (p[1] - p[0]);
+    const float bot = p[stride] + ax * (p[stride + 1] - p[stride]);
+    return top + ay * (bot - top);
+  }
+  if (raw.width >= 2 && raw.height >= 2)  // outside the raw image: its border, clamped
+    return interpolateBilinear(raw, std::clamp(map.src_x[i], 0.f, xmax), std::clamp(map.src_y[i], 0.f, ymax));
+  // A single row or column: nearest sample.
+  const int x = std::clamp(static_cast<int>(std::lround(map.src_x[i])), 0, raw.width - 1);
+  const int y = std::clamp(static_cast<int>(std::lround(map.src_y[i])), 0, raw.height - 1);
+  return raw(x, y);
+}
+
+/// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
+/// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
+template <class Src>
+std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_in, const UndistortMap& map,
+                          Image<float>* intensity, Image<float>* depth, int v0, int v1) {
+  // Local copies: the float stores below could alias members reached through references, which
+  // would be reloaded after every store.
+  const ImageView<const float> raw = raw_in;
+  const Src src = src_in;
+  const float xmax = static_cast<float>(raw.width - 1) - 1e-3f;
+  const float ymax = static_cast<float>(raw.height - 1) - 1e-3f;
+  std::size_t valid = 0;
+  for (int v = v0; v < v1; ++v) {
+    const std::size_t row = static_cast<std::size_t>(v) * map.width;
+    const int width = map.width;
+    if (intensity) {
+      float* dst = intensity->row(v);
+      for (int u = 0; u < width; ++u) dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
+    }
+    if (depth) {
+      float* dst = depth->row(v);
+      const std::int32_t* base = map.base.data() + row;
+      const float* ax = map.ax.data() + row;
+      const float* ay = map.ay.data() + row;
+      std::size_t n = 0;
+      for (int u = 0; u < width; ++u) {
+        // Outside the raw image -> missing (outside pixels come in runs: predictable).
+        const float z = base[u] >= 0 ? undistortDepthPixel(src, base[u], ax[u], ay[u]) : kNaN;
+        dst[u] = z;
+        n += (z == z) ? 1 : 0;
+      }
+      valid += n;
+    }
+  }
+  return valid;
+}
+
+void checkPackedOfMapSize(const ImageView<const float>& raw, const UndistortMap& map, const char* what) {
+  if (raw.stride != raw.width || raw.width != map.width || raw.height != map.height)
+    throw std::invalid_argument(std::string(what) + ": expected a packed image of the map's size");
+}
+
+}  // namespace
+
+Image<float> intensityFromColor(const ColorInput& in, int threads) {
   Image<float> out(in.width, in.height);
   constexpr float kR = 0.299f / 255.f, kG = 0.587f / 255.f, kB = 0.114f / 255.f;
-  for (int y = 0; y < in.height; ++y) {
-    const std::uint8_t* src = in.data + y * in.row_stride;
-    float* dst = out.row(y);
-    if (in.type == ColorInput::Type::Float32) {
-      for (int x = 0; x < in.width; ++x) {
-        std::memcpy(&dst[x], src + x * in.pixel_stride, sizeof(float));
-        if (!std::isfinite(dst[x]))
-          throw std::invalid_argument("image: float32 intensities must be finite, got " + std::to_string(dst[x]) +
-                                      " at (" + std::to_string(x) + ", " + std::to_string(y) + ")");
-      }
-    } else if (in.channels == 1) {
-      for (int x = 0; x < in.width; ++x) dst[x] = static_cast<float>(src[x * in.pixel_stride]) * (1.f / 255.f);
-    } else if (in.pixel_stride == 3 && in.channel_stride == 1) {
-      for (int x = 0; x < in.width; ++x)
-        dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
-    } else {
-      const std::ptrdiff_t cs = in.channel_stride;
-      for (int x = 0; x < in.width; ++x) {
-        const std::uint8_t* p = src + x * in.pixel_stride;
-        dst[x] = kR * p[0] + kG * p[cs] + kB * p[2 * cs];
+  FirstFailure bad;
+  forRows(threads, in.height, pixelCount(in.width, in.height), [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const std::uint8_t* src = in.data + y * in.row_stride;
+      float* dst = out.row(y);
+      if (in.type == ColorInput::Type::Float32) {
+        for (int x = 0; x < in.width; ++x) {
+          std::memcpy(&dst[x], src + x * in.pixel_stride, sizeof(float));
+          if (!std::isfinite(dst[x])) {
+            bad.record(static_cast<long long>(y) * in.width + x);
+            return;
+          }
+        }
+      } else if (in.channels == 1) {
+        for (int x = 0; x < in.width; ++x) dst[x] = static_cast<float>(src[x * in.pixel_stride]) * (1.f / 255.f);
+      } else if (in.pixel_stride == 3 && in.channel_stride == 1) {
+        for (int x = 0; x < in.width; ++x)
+          dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
+      } else {
+        const std::ptrdiff_t cs = in.channel_stride;
+        for (int x = 0; x < in.width; ++x) {
+          const std::uint8_t* p = src + x * in.pixel_stride;
+          dst[x] = kR * p[0] + kG * p[cs] + kB * p[2 * cs];
+        }
       }
     }
+  });
+  if (bad.any()) {
+    const long long i = bad.index.load();
+    const int x = static_cast<int>(i % in.width), y = static_cast<int>(i / in.width);
+    throw std::invalid_argument("image: float32 intensities must be finite, got " + std::to_string(out(x, y)) +
+                                " at (" + std::to_string(x) + ", " + std::to_string(y) + ")");
   }
   return out;
 }
 
-Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth) {
+Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth, int threads) {
   Image<float> out(in.width, in.height);
   const auto* base = static_cast<const std::uint8_t*>(in.data);
   const float inv_scale = static_cast<float>(1.0 / in.scale);
-  for (int y = 0; y < in.height; ++y) {
-    const std::uint8_t* src = base + y * in.row_stride;
-    float* dst = out.row(y);
-    for (int x = 0; x < in.width; ++x) {
-      float z;
-      if (in.type == DepthInput::Type::UInt16) {
-        std::uint16_t raw;
-        std::memcpy(&raw, src + x * in.pixel_stride, sizeof(raw));
-        z = static_cast<float>(raw) * inv_scale;
-        if (raw == 0) z = kNaN;
-      } else {
-        std::memcpy(&z, src + x * in.pixel_stride, sizeof(z));
-      }
-      // Written so that NaN fails the test and becomes missing.
-      dst[x] = (z >= min_depth && z <= max_depth) ? z : kNaN;
-    }
-  }
-  return out;
-}
-
-Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map) {
-  if (raw.stride != raw.width || raw.width != map.width || raw.height != map.height)
-    throw std::invalid_argument("undistortIntensity: expected a packed image of the map's size");
-  Image<float> out(map.width, map.height);
-  const float xmax = static_cast<float>(raw.width - 1) - 1e-3f;
-  const float ymax = static_cast<float>(raw.height - 1) - 1e-3f;
-  const float* src = raw.data;
-  const std::ptrdiff_t stride = raw.stride;
-  for (int v = 0; v < map.height; ++v) {
-    float* dst = out.row(v);
-    const std::size_t row = static_cast<std::size_t>(v) * map.width;
-    for (int u = 0; u < map.width; ++u) {
-      const std::size_t i = row + u;
-      const std::int32_t b = map.base[i];
-      if (b >= 0) {
-        const float* p = src + b;  // raw is packed: stride == width (checked above)
-        const float ax = map.ax[i], ay = map.ay[i];
-        const float top = p[0] + ax * (p[1] - p[0]);
-        const float bot = p[stride] + ax * (p[stride + 1] - p[stride]);
-        dst[u] = top + ay * (bot - top);
-      } else if (raw.width >= 2 && raw.height >= 2) {  // outside the raw image: its border, clamped
-        dst[u] = interpolateBilinear(raw, std::clamp(map.src_x[i], 0.f, xmax), std::clamp(map.src_y[i], 0.f, ymax));
-      } else {  // a single row or column: nearest sample
-        const int x = std::clamp(static_cast<int>(std::lround(map.src_x[i])), 0, raw.width - 1);
-        const int y = std::clamp(static_cast<int>(std::lround(map.src_y[i])), 0, raw.height - 1);
-        dst[u] = raw(x, y);
-      }
-    }
-  }
-  return out;
-}
-
-Image<float> undistortDepth(const ImageView<const float>& raw, const UndistortMap& map) {
-  if (raw.stride != raw.width || raw.width != map.width || raw.height != map.height)
-    throw std::invalid_argument("undistortDepth: expected a packed image of the map's size");
-  Image<float> out(map.width, map.height);
-  const float* src = raw.data;
-  const std::ptrdiff_t stride = raw.stride;
-  for (int v = 0; v < map.height; ++v) {
-    float* dst = out.row(v);
-    const std::size_t row = static_cast<std::size_t>(v) * map.width;
-    for (int u = 0; u < map.width; ++u) {
-      const std::size_t i = row + u;
-      const std::int32_t b = map.base[i];
-      float z = kNaN;
-      if (b >= 0) {
-        const float* p = src + b;  // raw is packed: stride == width (checked above)
-        const float a = p[0], bb = p[1], c = p[stride], d = p[stride + 1];
-        const float ax = map.ax[i], ay = map.ay[i];
-        // NaN (missing) fails every comparison, so "all valid and within 2 %" is false then.
-        const float lo = std::min(std::min(a, bb), std::min(c, d));
-        const float hi = std::max(std::max(a, bb), std::max(c, d));
-        const bool all_valid = (a == a) & (bb == bb) & (c == c) & (d == d);
-        if (all_valid && hi - lo <= 0.02f * lo) {
-          const float top = a + ax * (bb - a);
-          const float bot = c + ax * (d - c);
-          z = top + ay * (bot - top);
+  forRows(threads, in.height, pixelCount(in.width, in.height), [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const std::uint8_t* src = base + y * in.row_stride;
+      float* dst = out.row(y);
+      for (int x = 0; x < in.width; ++x) {
+        float z;
+        if (in.type == DepthInput::Type::UInt16) {
+          std::uint16_t raw;
+          std::memcpy(&raw, src + x * in.pixel_stride, sizeof(raw));
+          z = static_cast<float>(raw) * inv_scale;
+          if (raw == 0) z = kNaN;
         } else {
-          z = p[(ay >= 0.5f ? stride : 0) + (ax >= 0.5f ? 1 : 0)];  // nearest raw pixel
+          std::memcpy(&z, src + x * in.pixel_stride, sizeof(z));
         }
+        // Written so that NaN fails the test and becomes missing.
+        dst[x] = (z >= min_depth && z <= max_depth) ? z : kNaN;
       }
-      dst[u] = z;
     }
-  }
+  });
   return out;
 }
 
-Image<float> smoothBinomial(const ImageView<const float>& in) {
+Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map, int threads) {
+  checkPackedOfMapSize(raw, map, "undistortIntensity");
+  Image<float> out(map.width, map.height);
+  const FloatDepthSource none{nullptr, 0};
+  forRows(threads, map.height, pixelCount(map.width, map.height),
+          [&](int v0, int v1) { undistortRows(raw, none, map, &out, nullptr, v0, v1); });
+  return out;
+}
+
+Image<float> undistortDepth(const ImageView<const float>& raw, const UndistortMap& map, int threads) {
+  checkPackedOfMapSize(raw, map, "undistortDepth");
+  Image<float> out(map.width, map.height);
+  const FloatDepthSource src{raw.data, raw.stride};
+  forRows(threads, map.height, pixelCount(map.width, map.height),
+          [&](int v0, int v1) { undistortRows(raw, src, map, nullptr, &out, v0, v1); });
+  return out;
+}
+
+std::size_t undistortFrame(const ImageView<const float>& raw_intensity, const DepthInput& raw_depth,
+                           const UndistortMap& map, float min_depth, float max_depth, Image<float>& intensity,
+                           Image<float>& depth, int threads) {
+  checkPackedOfMapSize(raw_intensity, map, "undistortFrame");
+  if (raw_depth.data == nullptr || raw_depth.width != map.width || raw_depth.height != map.height)
+    throw std::invalid_argument("undistortFrame: expected raw depth of the map's size");
+  intensity.resize(map.width, map.height);
+  depth.resize(map.width, map.height);
+  std::atomic<std::size_t> valid{0};
+  auto run = [&](const auto& src) {
+    forRows(threads, map.height, pixelCount(map.width, map.height), [&](int v0, int v1) {
+      valid.fetch_add(undistortRows(raw_intensity, src, map, &intensity, &depth, v0, v1), std::memory_order_relaxed);
+    });
+  };
+  const auto* bytes = static_cast<const std::uint8_t*>(raw_depth.data);
+  const std::ptrdiff_t w = map.width;
+  if (raw_depth.type == DepthInput::Type::Float32 && raw_depth.pixel_stride == 4 && raw_depth.row_stride == 4 * w) {
+    run(Float32DepthSource{bytes, raw_depth.row_stride, min_depth, max_depth});
+  } else {
+    // uint16 (and strided) depth is converted first: the conversion vectorises and costs less
+    // than converting each pixel four times inside the resampling, where it does not.
+    const Image<float> z = depthFromInput(raw_depth, min_depth, max_depth, threads);
+    run(FloatDepthSource{z.data(), w});
+  }
+  return valid.load();
+}
+
+Image<float> smoothBinomial(const ImageView<const float>& in, int threads) {
   const int w = in.width, h = in.height;
   Image<float> tmp(w, h), out(w, h);
-  for (int y = 0; y < h; ++y) {
-    const float* r = in.row(y);
-    float* t = tmp.row(y);
-    t[0] = 0.75f * r[0] + 0.25f * r[std::min(1, w - 1)];
-    for (int x = 1; x < w - 1; ++x) t[x] = 0.25f * (r[x - 1] + r[x + 1]) + 0.5f * r[x];
-    if (w > 1) t[w - 1] = 0.75f * r[w - 1] + 0.25f * r[w - 2];
-  }
-  for (int y = 0; y < h; ++y) {
-    const float* up = tmp.row(std::max(y - 1, 0));
-    const float* mid = tmp.row(y);
-    const float* dn = tmp.row(std::min(y + 1, h - 1));
-    float* o = out.row(y);
-    for (int x = 0; x < w; ++x) o[x] = 0.25f * (up[x] + dn[x]) + 0.5f * mid[x];
-  }
-  return out;
-}
-
-Image<float> downsampleIntensity(const ImageView<const float>& in) {
-  const int w = in.width / 2, h = in.height / 2;
-  Image<float> out(w, h);
-  for (int y = 0; y < h; ++y) {
-    const float* r0 = in.row(2 * y);
-    const float* r1 = in.row(2 * y + 1);
-    float* dst = out.row(y);
-    for (int x = 0; x < w; ++x)
-      dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
-  }
-  return out;
-}
-
-Image<float> downsampleDepth(const ImageView<const float>& in) {
-  const int w = in.width / 2, h = in.height / 2;
-  Image<float> out(w, h);
-  for (int y = 0; y < h; ++y) {
-    const float* r0 = in.row(2 * y);
-    const float* r1 = in.row(2 * y + 1);
-    float* dst = out.row(y);
-    for (int x = 0; x < w; ++x) {
-      const float s[4] = {r0[2 * x], r0[2 * x + 1], r1[2 * x], r1[2 * x + 1]};
-      float zmin = std::numeric_limits<float>::infinity();
-      for (float z : s)
-        if (z < zmin) zmin = z;  // NaN compares false and is skipped
-      float sum = 0.f;
-      int n = 0;
-      const float limit = 1.03f * zmin;
-      for (float z : s)
-        if (z <= limit) {
-          sum += z;
-          ++n;
-        }
-      dst[x] = n > 0 ? sum / static_cast<float>(n) : kNaN;
+  const std::size_t n = pixelCount(w, h);
+  forRows(threads, h, n, [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const float* r = in.row(y);
+      float* t = tmp.row(y);
+      t[0] = 0.75f * r[0] + 0.25f * r[std::min(1, w - 1)];
+      for (int x = 1; x < w - 1; ++x) t[x] = 0.25f * (r[x - 1] + r[x + 1]) + 0.5f * r[x];
+      if (w > 1) t[w - 1] = 0.75f * r[w - 1] + 0.25f * r[w - 2];
     }
-  }
+  });
+  forRows(threads, h, n, [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const float* up = tmp.row(std::max(y - 1, 0));
+      const float* mid = tmp.row(y);
+      const float* dn = tmp.row(std::min(y + 1, h - 1));
+      float* o = out.row(y);
+      for (int x = 0; x < w; ++x) o[x] = 0.25f * (up[x] + dn[x]) + 0.5f * mid[x];
+    }
+  });
   return out;
 }
 
-Image<Texel4> valueAndGradient(const ImageView<const float>& in) {
-  const int w = in.width, h = in.height;
-  Image<Texel4> out(w, h);
-  for (int y = 0; y < h; ++y) {
-    const float* r = in.row(y);
-    Texel4* dst = out.row(y);
-    const bool border_row = (y == 0 || y == h - 1);
-    const float* up = border_row ? r : in.row(y - 1);
-    const float* dn = border_row ? r : in.row(y + 1);
-    for (int x = 0; x < w; ++x) {
-      Texel4& t = dst[x];
-      t.c[0] = r[x];
-      t.c[3] = 0.f;
-      if (border_row || x == 0 || x == w - 1) {
-        t.c[1] = 0.f;
-        t.c[2] = 0.f;
-      } else {
-        t.c[1] = 0.5f * (r[x + 1] - r[x - 1]);
-        t.c[2] = 0.5f * (dn[x] - up[x]);
+Image<float> downsampleIntensity(const ImageView<const float>& in, int threads) {
+  const int w = in.width / 2, h = in.height / 2;
+  Image<float> out(w, h);
+  forRows(threads, h, pixelCount(in.width, in.height), [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const float* r0 = in.row(2 * y);
+      const float* r1 = in.row(2 * y + 1);
+      float* dst = out.row(y);
+      for (int x = 0; x < w; ++x)
+        dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
+    }
+  });
+  return out;
+}
+
+Image<float> downsampleDepth(const ImageView<const float>& in, int threads) {
+  const int w = in.width / 2, h = in.height / 2;
+  Image<float> out(w, h);
+  forRows(threads, h, pixelCount(in.width, in.height), [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const float* r0 = in.row(2 * y);
+      const float* r1 = in.row(2 * y + 1);
+      float* dst = out.row(y);
+      for (int x = 0; x < w; ++x) {
+        const float s[4] = {r0[2 * x], r0[2 * x + 1], r1[2 * x], r1[2 * x + 1]};
+        float zmin = std::numeric_limits<float>::infinity();
+        for (float z : s) zmin = z < zmin ? z : zmin;  // NaN compares false and is skipped
+        float sum = 0.f;
+        int n = 0;
+        const float limit = 1.03f * zmin;
+        for (float z : s) {
+          const bool take = z <= limit;
+          sum += take ? z : 0.f;
+          n += take ? 1 : 0;
+        }
+        dst[x] = n > 0 ? sum / static_cast<float>(n) : kNaN;
       }
     }
-  }
+  });
   return out;
+}
+
+Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
+  const int w = in.width, h = in.height;
+  Image<Texel4> out(w, h);
+  forRows(threads, h, pixelCount(w, h), [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      const float* r = in.row(y);
+      Texel4* dst = out.row(y);
+      if (y == 0 || y == h - 1) {  // border row: zero gradient
+        for (int x = 0; x < w; ++x) dst[x] = Texel4{{r[x], 0.f, 0.f, 0.f}};
+        continue;
+      }
+      const float* up = in.row(y - 1);
+      const float* dn = in.row(y + 1);
+      dst[0] = Texel4{{r[0], 0.f, 0.f, 0.f}};
+      // The interior without a per-pixel border test, so that it vectorises.
+      for (int x = 1; x < w - 1; ++x) dst[x] = Texel4{{r[x], 0.5f * (r[x + 1] - r[x - 1]), 0.5f * (dn[x] - up[x]), 0.f}};
+      if (w > 1) dst[w - 1] = Texel4{{r[w - 1], 0.f, 0.f, 0.f}};
+    }
+  });
+  return out;
+}
+
+std::size_t countValid(const ImageView<const float>& in, int threads) {
+  std::atomic<std::size_t> valid{0};
+  forRows(threads, in.height, in.size(), [&](int y0, int y1) {
+    std::size_t n = 0;
+    for (int y = y0; y < y1; ++y) {
+      const float* r = in.row(y);
+      for (int x = 0; x < in.width; ++x) n += (r[x] == r[x]) ? 1 : 0;
+    }
+    valid.fetch_add(n, std::memory_order_relaxed);
+  });
+  return valid.load();
 }
 
 }  // namespace densevo

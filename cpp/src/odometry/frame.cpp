@@ -1,10 +1,18 @@
 #include "densevo/odometry/frame.hpp"
 
+#include "densevo/optim/thread_pool.hpp"
+
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 
 namespace densevo {
+
+namespace {
+/// Below this many pixels reference selection runs serially (as the passes of pyramid.cpp).
+constexpr std::size_t kMinParallelPixels = 32768;
+}  // namespace
 
 struct RgbdFrame::Level {
   Image<float> intensity;
@@ -19,6 +27,7 @@ void FrameOptions::validate() const {
     throw std::invalid_argument("min_depth must be finite and >= 0, got " + std::to_string(min_depth));
   if (!(max_depth > min_depth))
     throw std::invalid_argument("max_depth must be > min_depth, got " + std::to_string(max_depth));
+  if (threads < 1 || threads > 256) throw std::invalid_argument("threads: expected 1..256, got " + std::to_string(threads));
 }
 
 RgbdFrame::RgbdFrame(const PinholeCamera& camera, const ColorInput& color, const DepthInput& depth,
@@ -41,19 +50,19 @@ RgbdFrame::RgbdFrame(const PinholeCamera& camera, const ColorInput& color, const
     throw std::invalid_argument("depth_scale must be finite and > 0, got " + std::to_string(depth.scale));
 
   auto l0 = std::make_unique<Level>();
-  Image<float> gray = intensityFromColor(color);
-  Image<float> z = depthFromInput(depth, options_.min_depth, options_.max_depth);
+  const int threads = options_.threads;
+  Image<float> gray = intensityFromColor(color, threads);
+  std::size_t valid = 0;
   if (const UndistortMap* map = camera.undistortMap()) {
-    l0->intensity = undistortIntensity(gray.view(), *map);
-    l0->depth = undistortDepth(z.view(), *map);
+    // One pass over the map for both images, depth read straight from the raw input.
+    valid = undistortFrame(gray.view(), depth, *map, options_.min_depth, options_.max_depth, l0->intensity,
+                           l0->depth, threads);
   } else {
     l0->intensity = std::move(gray);
-    l0->depth = std::move(z);
+    l0->depth = depthFromInput(depth, options_.min_depth, options_.max_depth, threads);
+    valid = countValid(l0->depth.view(), threads);
   }
-  if (options_.smooth) l0->intensity = smoothBinomial(l0->intensity.view());
-  std::size_t valid = 0;
-  const float* d = l0->depth.data();
-  for (std::size_t i = 0; i < l0->depth.size(); ++i) valid += std::isnan(d[i]) ? 0 : 1;
+  if (options_.smooth) l0->intensity = smoothBinomial(l0->intensity.view(), threads);
   valid_depth_ratio_ = static_cast<float>(valid) / static_cast<float>(l0->depth.size());
   levels_.push_back(std::move(l0));
 }
@@ -73,8 +82,8 @@ RgbdFrame::Level& RgbdFrame::level(int l) const {
   while (static_cast<int>(levels_.size()) <= l) {
     const Level& prev = *levels_.back();
     auto next = std::make_unique<Level>();
-    next->intensity = downsampleIntensity(prev.intensity.view());
-    next->depth = downsampleDepth(prev.depth.view());
+    next->intensity = downsampleIntensity(prev.intensity.view(), options_.threads);
+    next->depth = downsampleDepth(prev.depth.view(), options_.threads);
     levels_.push_back(std::move(next));
   }
   return *levels_[static_cast<std::size_t>(l)];
@@ -94,14 +103,14 @@ const Image<Texel4>& RgbdFrame::intensityGradient(int l) const {
   std::lock_guard<std::mutex> lock(mutex_);
   Level& lv = level(l);
   if (!lv.intensity_gradient)
-    lv.intensity_gradient = std::make_unique<Image<Texel4>>(valueAndGradient(lv.intensity.view()));
+    lv.intensity_gradient = std::make_unique<Image<Texel4>>(valueAndGradient(lv.intensity.view(), options_.threads));
   return *lv.intensity_gradient;
 }
 
 const Image<Texel4>& RgbdFrame::depthGradient(int l) const {
   std::lock_guard<std::mutex> lock(mutex_);
   Level& lv = level(l);
-  if (!lv.depth_gradient) lv.depth_gradient = std::make_unique<Image<Texel4>>(valueAndGradient(lv.depth.view()));
+  if (!lv.depth_gradient) lv.depth_gradient = std::make_unique<Image<Texel4>>(valueAndGradient(lv.depth.view(), options_.threads));
   return *lv.depth_gradient;
 }
 
@@ -112,44 +121,105 @@ const ReferencePoints& RgbdFrame::referencePoints(int l, const SelectionParams& 
     if (entry.first == params) return *entry.second;
 
   const PinholeCamera cam = camera_.atLevel(l);
-  const ImageView<const float> I = lv.intensity.view();
-  const ImageView<const float> Z = lv.depth.view();
+  lv.references.emplace_back(params, std::make_unique<ReferencePoints>(
+                                         selectReferencePoints(lv.intensity.view(), lv.depth.view(), cam, params,
+                                                               options_.threads)));
+  return *lv.references.back().second;
+}
+
+ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
+                                      const PinholeCamera& cam, const SelectionParams& params, int threads) {
+  if (I.width != Z.width || I.height != Z.height || I.width != cam.width() || I.height != cam.height())
+    throw std::invalid_argument("selectReferencePoints: intensity, depth and camera sizes differ");
   const int w = I.width, h = I.height;
-  auto pts = std::make_unique<ReferencePoints>();
-  const std::size_t cap = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
-  for (auto* vec : {&pts->x, &pts->y, &pts->z, &pts->intensity}) vec->reserve(cap);
-  pts->u.reserve(cap);
-  pts->v.reserve(cap);
+  ReferencePoints pts;
+  if (w < 3 || h < 3) return pts;
   const float g2min = params.min_gradient * params.min_gradient;
+  const bool depth_term = params.depth_term;
   const float ifx = static_cast<float>(1.0 / cam.fx()), ify = static_cast<float>(1.0 / cam.fy());
   const float cx = static_cast<float>(cam.cx()), cy = static_cast<float>(cam.cy());
-  for (int v = 1; v < h - 1; ++v) {
-    for (int u = 1; u < w - 1; ++u) {
-      const float z = Z(u, v);
-      if (std::isnan(z)) continue;
-      const float gx = 0.5f * (I(u + 1, v) - I(u - 1, v));
-      const float gy = 0.5f * (I(u, v + 1) - I(u, v - 1));
-      bool keep = gx * gx + gy * gy >= g2min;
-      // Pixels without intensity gradient carry only geometric information, which varies
-      // slowly over smooth surfaces: keep every other one in each direction.
-      if (!keep && params.depth_term && ((u | v) & 1) == 0) {
-        const float zx = Z(u + 1, v) - Z(u - 1, v), zy = Z(u, v + 1) - Z(u, v - 1);
-        keep = std::isfinite(zx) && std::isfinite(zy);
+
+  // Rows 1 .. h-2 in contiguous ranges. Pass 1 marks the selected pixels of each range and
+  // counts them; pass 2 writes each range's points at its offset (the prefix sum of the counts
+  // before it), so the points are in raster order for any split and are written in place,
+  // without growing six vectors element by element. Pass 1 has no data-dependent branch.
+  const int rows = h - 2;
+  threads = std::clamp(threads, 1, 256);
+  const bool parallel = threads > 1 && I.size() >= kMinParallelPixels;
+  const int parts = parallel ? std::min(4 * threads, rows) : 1;
+  const int run_threads = parallel ? threads : 1;
+  auto rangeBegin = [&](int k) { return 1 + static_cast<int>(static_cast<long long>(rows) * k / parts); };
+  std::unique_ptr<std::uint8_t[]> keep(new std::uint8_t[I.size()]);  // written before read
+  std::vector<std::size_t> count(static_cast<std::size_t>(parts), 0);
+
+  parallelFor(run_threads, parts, [&](int k) {
+    // Locals, not captures: the byte stores of the mask may alias anything, and captured values
+    // would be reloaded after each of them, which keeps the loop from vectorising.
+    const int wl = w;
+    const float g2 = g2min;
+    const bool dt = depth_term;
+    int n = 0;
+    for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
+      const float* ir = I.row(v);
+      const float* iu = I.row(v - 1);
+      const float* id = I.row(v + 1);
+      const float* zr = Z.row(v);
+      const float* zu = Z.row(v - 1);
+      const float* zd = Z.row(v + 1);
+      std::uint8_t* mask = keep.get() + static_cast<std::ptrdiff_t>(v) * wl;
+      for (int u = 1; u < wl - 1; ++u) {
+        const float z = zr[u];
+        const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
+        const float gy = 0.5f * (id[u] - iu[u]);
+        const bool textured = gx * gx + gy * gy >= g2;
+        // Pixels without intensity gradient carry only geometric information, which varies
+        // slowly over smooth surfaces: keep every other one in each direction.
+        const float zx = zr[u + 1] - zr[u - 1], zy = zd[u] - zu[u];
+        // d - d == 0 exactly when d is finite (inf - inf and NaN - NaN are NaN).
+        const bool geometric = dt & (((u | v) & 1) == 0) & (zx - zx == 0.f) & (zy - zy == 0.f);
+        const bool selected = (z == z) & (textured | geometric);  // z == z: valid depth
+        mask[u] = static_cast<std::uint8_t>(selected);
+        n += selected;
       }
-      if (!keep) continue;
-      pts->x.push_back((static_cast<float>(u) - cx) * ifx * z);
-      pts->y.push_back((static_cast<float>(v) - cy) * ify * z);
-      pts->z.push_back(z);
-      pts->intensity.push_back(I(u, v));
-      pts->u.push_back(u);
-      pts->v.push_back(v);
     }
-  }
-  for (auto* vec : {&pts->x, &pts->y, &pts->z, &pts->intensity}) vec->shrink_to_fit();
-  pts->u.shrink_to_fit();
-  pts->v.shrink_to_fit();
-  lv.references.emplace_back(params, std::move(pts));
-  return *lv.references.back().second;
+    count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
+  });
+
+  std::vector<std::size_t> offset(static_cast<std::size_t>(parts) + 1, 0);
+  for (int k = 0; k < parts; ++k) offset[k + 1] = offset[k] + count[k];
+  const std::size_t total = offset[parts];
+  for (auto* vec : {&pts.x, &pts.y, &pts.z, &pts.intensity}) vec->resize(total);
+  pts.u.resize(total);
+  pts.v.resize(total);
+
+  parallelFor(run_threads, parts, [&](int k) {
+    if (count[k] == 0) return;
+    std::size_t n = offset[k];
+    float* px = pts.x.data();
+    float* py = pts.y.data();
+    float* pz = pts.z.data();
+    float* pi = pts.intensity.data();
+    std::int32_t* pu = pts.u.data();
+    std::int32_t* pv = pts.v.data();
+    for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
+      const float* ir = I.row(v);
+      const float* zr = Z.row(v);
+      const std::uint8_t* mask = keep.get() + static_cast<std::ptrdiff_t>(v) * w;
+      const float yv = (static_cast<float>(v) - cy) * ify;
+      for (int u = 1; u < w - 1; ++u) {
+        if (!mask[u]) continue;
+        const float z = zr[u];
+        px[n] = (static_cast<float>(u) - cx) * ifx * z;
+        py[n] = yv * z;
+        pz[n] = z;
+        pi[n] = ir[u];
+        pu[n] = u;
+        pv[n] = v;
+        ++n;
+      }
+    }
+  });
+  return pts;
 }
 
 }  // namespace densevo

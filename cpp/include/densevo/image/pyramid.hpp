@@ -1,11 +1,18 @@
 /// @file pyramid.hpp
 /// Image conversions and pyramid operations: intensity from colour, depth from raw data,
 /// undistortion, 2x2 downsampling and image gradients.
+///
+/// Every function takes a trailing thread count: rows are split into contiguous ranges that
+/// are processed on the calling thread's pool (densevo::parallelRanges); 1 runs serially. Each
+/// output pixel is computed by the same code whatever the split, so the result does not depend
+/// on the thread count, bit for bit. Small images run serially (handing out the work would
+/// cost more than it saves).
 #pragma once
 
 #include "densevo/camera/pinhole.hpp"
 #include "densevo/image/image.hpp"
 
+#include <cstddef>
 #include <cstdint>
 
 namespace densevo {
@@ -35,37 +42,52 @@ struct DepthInput {
 /// Intensity in [0, 1] from gray or RGB. RGB uses the ITU-R BT.601 luma weights
 /// Y = 0.299 R + 0.587 G + 0.114 B on the (gamma-encoded) 8-bit values, the same weights as
 /// OpenCV's RGB2GRAY, so images compare like for like with that peer.
-Image<float> intensityFromColor(const ColorInput& in);
+Image<float> intensityFromColor(const ColorInput& in, int threads = 1);
 
 /// Depth in metres; missing depth (raw 0, NaN, non-finite, or outside [min_depth, max_depth])
 /// becomes NaN, which is how every later stage recognises it.
-Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth);
+Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth, int threads = 1);
 
 /// Resamples a raw (distorted) intensity image into the undistorted camera: bilinear,
 /// coordinates outside the raw image are clamped to its border.
-Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map);
+Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map, int threads = 1);
 /// Resamples raw depth into the undistorted camera without mixing valid and missing depth or
 /// depths across a discontinuity: bilinear only when all four neighbours are valid and agree
 /// within 2 % of the nearest, otherwise the nearest raw pixel; outside the raw image -> NaN.
-Image<float> undistortDepth(const ImageView<const float>& raw, const UndistortMap& map);
+Image<float> undistortDepth(const ImageView<const float>& raw, const UndistortMap& map, int threads = 1);
+
+/// Both undistortions of one frame in a single pass over the map (read once instead of twice):
+/// bit for bit the same as
+///   intensity = undistortIntensity(raw_intensity, map),
+///   depth = undistortDepth(depthFromInput(raw_depth, min_depth, max_depth).view(), map).
+/// Packed float32 depth is range-checked on the fly without an intermediate image; uint16 and
+/// strided depth are converted first (that conversion vectorises, the per-neighbour one inside
+/// the resampling did not and was slower). Returns the number of pixels of `depth` with valid (non-NaN) depth. Throws
+/// std::invalid_argument as undistortIntensity when the sizes differ from the map's.
+std::size_t undistortFrame(const ImageView<const float>& raw_intensity, const DepthInput& raw_depth,
+                           const UndistortMap& map, float min_depth, float max_depth, Image<float>& intensity,
+                           Image<float>& depth, int threads = 1);
 
 /// Separable binomial [1 2 1]/4 smoothing (a Gaussian of sigma ~0.7 px), border pixels
 /// replicated. Pre-smoothing the intensity removes most of the sub-pixel bias of bilinear
 /// interpolation: a sampled-and-interpolated image is otherwise sharper at pixel centres than
 /// between them, which pulls direct alignment towards integer shifts.
-Image<float> smoothBinomial(const ImageView<const float>& in);
+Image<float> smoothBinomial(const ImageView<const float>& in, int threads = 1);
 
 /// Intensity level l+1 from level l: mean of each 2x2 block (size w/2 x h/2, floor).
-Image<float> downsampleIntensity(const ImageView<const float>& in);
+Image<float> downsampleIntensity(const ImageView<const float>& in, int threads = 1);
 /// Depth level l+1 from level l: mean of the valid depths of each 2x2 block that lie within
 /// 3 % of the block's nearest valid depth (never averages valid with missing depth, nor
 /// foreground with background); NaN when the block has no valid depth.
-Image<float> downsampleDepth(const ImageView<const float>& in);
+Image<float> downsampleDepth(const ImageView<const float>& in, int threads = 1);
 
 /// (value, d/dx, d/dy, 0) per pixel with central differences (half the difference of the two
 /// neighbours); the one-pixel border gets zero gradient. NaN values propagate into the
 /// gradients of their neighbours, so a depth gradient is only finite where both neighbours
 /// along each axis are valid.
-Image<Texel4> valueAndGradient(const ImageView<const float>& in);
+Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads = 1);
+
+/// Number of non-NaN pixels of `in` (e.g. valid depths).
+std::size_t countValid(const ImageView<const float>& in, int threads = 1);
 
 }  // namespace densevo

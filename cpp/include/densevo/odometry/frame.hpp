@@ -15,12 +15,16 @@
 
 namespace densevo {
 
-/// Depth validity range in metres; depth outside it counts as missing.
+/// Depth validity range in metres (depth outside it counts as missing), pre-smoothing and
+/// the number of threads that prepare the frame.
 struct FrameOptions {
   float min_depth = 0.1f;
   float max_depth = 10.0f;
   /// Binomial pre-smoothing of the full-resolution intensity (see smoothBinomial).
   bool smooth = false;
+  /// Threads (calling thread included, 1..256) of the conversion, undistortion and the lazily
+  /// built levels, gradients and reference points. Results do not depend on it, bit for bit.
+  int threads = 1;
   void validate() const;
 };
 
@@ -40,6 +44,13 @@ struct ReferencePoints {
   std::vector<std::int32_t> u, v;  ///< pixel of each point (for diagnostics and correlation)
   std::size_t size() const { return z.size(); }
 };
+
+/// The reference points of one level (what RgbdFrame::referencePoints keeps): pixels inside
+/// the one-pixel border with valid depth and |grad I| >= min_gradient (central differences),
+/// with depth_term also every pixel of even (u, v) whose depth gradient is defined, in raster
+/// order whatever the thread count. I, Z and cam must have the same size.
+ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
+                                      const PinholeCamera& cam, const SelectionParams& params, int threads = 1);
 
 class RgbdFrame {
  public:
