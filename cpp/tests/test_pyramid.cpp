@@ -403,3 +403,55 @@ TEST(FrameThreads, OptionsAndErrorsDoNotDependOnThreads) {
     }
   }
 }
+
+// The undistortion's vector path (8 pixels per step where the whole group lies inside the raw
+// image) must give exactly the documented per-pixel rules; the reference here is written from
+// the map's fields with the same operations in the same order.
+TEST(Undistortion, EveryPixelFollowsTheBilinearAndNearestRules) {
+  const RawFrame raw;
+  const PinholeCamera cam = distortedCamera(raw.w, raw.h);
+  const UndistortMap& map = *cam.undistortMap();
+  const Image<float> gray = intensityFromColor(raw.color());
+  const Image<float> z = depthFromInput(raw.depthInput(), 0.1f, 10.f);
+  const Image<float> I = undistortIntensity(gray.view(), map);
+  const Image<float> Z = undistortDepth(z.view(), map);
+  const std::ptrdiff_t s = raw.w;
+  std::size_t inside = 0, blended = 0, nearest = 0;
+  for (int v = 0; v < map.height; ++v)
+    for (int u = 0; u < map.width; ++u) {
+      const std::size_t i = static_cast<std::size_t>(v) * map.width + u;
+      const std::int32_t b = map.base[i];
+      if (b < 0) {
+        EXPECT_TRUE(std::isnan(Z(u, v)));
+        continue;
+      }
+      ++inside;
+      const float ax = map.ax[i], ay = map.ay[i];
+      const float* p = gray.data() + b;
+      const float top = p[0] + ax * (p[1] - p[0]);
+      const float bot = p[s] + ax * (p[s + 1] - p[s]);
+      ASSERT_EQ(I(u, v), top + ay * (bot - top)) << u << " " << v;
+      const float* q = z.data() + b;
+      const float a = q[0], bb = q[1], c = q[s], d = q[s + 1];
+      const bool all_valid = !std::isnan(a) && !std::isnan(bb) && !std::isnan(c) && !std::isnan(d);
+      float expect;
+      if (all_valid && std::max(std::max(a, bb), std::max(c, d)) - std::min(std::min(a, bb), std::min(c, d)) <=
+                           0.02f * std::min(std::min(a, bb), std::min(c, d))) {
+        const float zt = a + ax * (bb - a), zb = c + ax * (d - c);
+        expect = zt + ay * (zb - zt);
+        ++blended;
+      } else {
+        expect = q[(ay >= 0.5f ? s : 0) + (ax >= 0.5f ? 1 : 0)];
+        ++nearest;
+      }
+      if (std::isnan(expect))
+        ASSERT_TRUE(std::isnan(Z(u, v))) << u << " " << v;
+      else
+        ASSERT_EQ(Z(u, v), expect) << u << " " << v;
+    }
+  // Both depth rules and the outside case occur.
+  EXPECT_GT(inside, map.base.size() / 2);
+  EXPECT_LT(inside, map.base.size());
+  EXPECT_GT(blended, 1000u);
+  EXPECT_GT(nearest, 100u);
+}

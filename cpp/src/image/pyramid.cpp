@@ -10,6 +10,12 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+
+#if defined(__AVX2__)
+#include <immintrin.h>
+#define DENSEVO_AVX2_UNDISTORT 1
+#endif
 
 namespace densevo {
 
@@ -115,6 +121,67 @@ inline float undistortIntensityPixel(const ImageView<const float>& raw, const Un
   return raw(x, y);
 }
 
+#if DENSEVO_AVX2_UNDISTORT
+/// AVX2 versions of the two pixel functions above for 8 pixels at a time, with the same
+/// operations in the same order (no fused multiply-add), so that the results are
+/// bit-identical to the scalar ones. They start at column u and stop at a group of 8 with a
+/// pixel outside the raw image (such pixels lie in runs at the row ends) or at the row's last
+/// 7 pixels, and return where they stopped; the caller does one pixel with the scalar code and
+/// tries again.
+inline __m256 lerp8(__m256 a, __m256 b, __m256 t) { return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a))); }
+
+int undistortIntensity8(const ImageView<const float>& raw, const UndistortMap& map, std::size_t row, int u,
+                        int width, float* dst) {
+  const std::int32_t* base = map.base.data() + row;
+  const float* ax = map.ax.data() + row;
+  const float* ay = map.ay.data() + row;
+  const float* p = raw.data;
+  const std::ptrdiff_t stride = raw.stride;
+  for (; u + 8 <= width; u += 8) {
+    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(base + u));
+    if (_mm256_movemask_ps(_mm256_castsi256_ps(b)) != 0) break;  // a negative index
+    const __m256 fx = _mm256_loadu_ps(ax + u), fy = _mm256_loadu_ps(ay + u);
+    const __m256 p00 = _mm256_i32gather_ps(p, b, 4);
+    const __m256 p01 = _mm256_i32gather_ps(p + 1, b, 4);
+    const __m256 p10 = _mm256_i32gather_ps(p + stride, b, 4);
+    const __m256 p11 = _mm256_i32gather_ps(p + stride + 1, b, 4);
+    const __m256 top = lerp8(p00, p01, fx);
+    const __m256 bot = lerp8(p10, p11, fx);
+    _mm256_storeu_ps(dst + u, lerp8(top, bot, fy));
+  }
+  return u;
+}
+
+int undistortDepth8(const FloatDepthSource& src, const std::int32_t* base, const float* ax, const float* ay, int u,
+                    int width, float* dst, std::size_t& valid) {
+  const float* p = src.data;
+  const std::ptrdiff_t stride = src.stride;
+  const __m256 tol = _mm256_set1_ps(0.02f), half = _mm256_set1_ps(0.5f);
+  for (; u + 8 <= width; u += 8) {
+    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(base + u));
+    if (_mm256_movemask_ps(_mm256_castsi256_ps(b)) != 0) break;
+    const __m256 fx = _mm256_loadu_ps(ax + u), fy = _mm256_loadu_ps(ay + u);
+    const __m256 a = _mm256_i32gather_ps(p, b, 4);
+    const __m256 bb = _mm256_i32gather_ps(p + 1, b, 4);
+    const __m256 c = _mm256_i32gather_ps(p + stride, b, 4);
+    const __m256 d = _mm256_i32gather_ps(p + stride + 1, b, 4);
+    // With all four valid (ordered) min and max have no NaN to disagree about.
+    const __m256 lo = _mm256_min_ps(_mm256_min_ps(a, bb), _mm256_min_ps(c, d));
+    const __m256 hi = _mm256_max_ps(_mm256_max_ps(a, bb), _mm256_max_ps(c, d));
+    const __m256 all_valid = _mm256_and_ps(_mm256_cmp_ps(a, bb, _CMP_ORD_Q), _mm256_cmp_ps(c, d, _CMP_ORD_Q));
+    const __m256 close = _mm256_cmp_ps(_mm256_sub_ps(hi, lo), _mm256_mul_ps(tol, lo), _CMP_LE_OQ);
+    const __m256 smooth = _mm256_and_ps(all_valid, close);
+    const __m256 interp = lerp8(lerp8(a, bb, fx), lerp8(c, d, fx), fy);
+    const __m256 right = _mm256_cmp_ps(fx, half, _CMP_GE_OQ), lower = _mm256_cmp_ps(fy, half, _CMP_GE_OQ);
+    const __m256 nearest = _mm256_blendv_ps(_mm256_blendv_ps(a, bb, right), _mm256_blendv_ps(c, d, right), lower);
+    const __m256 z = _mm256_blendv_ps(nearest, interp, smooth);
+    _mm256_storeu_ps(dst + u, z);
+    valid += static_cast<std::size_t>(__builtin_popcount(_mm256_movemask_ps(_mm256_cmp_ps(z, z, _CMP_ORD_Q))));
+  }
+  return u;
+}
+#endif
+
 /// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
 /// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
 template <class Src>
@@ -132,7 +199,13 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
     const int width = map.width;
     if (intensity) {
       float* dst = intensity->row(v);
-      for (int u = 0; u < width; ++u) dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
+      for (int u = 0; u < width; ++u) {
+#if DENSEVO_AVX2_UNDISTORT
+        u = undistortIntensity8(raw, map, row, u, width, dst);
+        if (u == width) break;
+#endif
+        dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
+      }
     }
     if (depth) {
       float* dst = depth->row(v);
@@ -141,6 +214,12 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
       const float* ay = map.ay.data() + row;
       std::size_t n = 0;
       for (int u = 0; u < width; ++u) {
+#if DENSEVO_AVX2_UNDISTORT
+        if constexpr (std::is_same_v<Src, FloatDepthSource>) {
+          u = undistortDepth8(src, base, ax, ay, u, width, dst, n);
+          if (u == width) break;
+        }
+#endif
         // Outside the raw image -> missing (outside pixels come in runs: predictable).
         const float z = base[u] >= 0 ? undistortDepthPixel(src, base[u], ax[u], ay[u]) : kNaN;
         dst[u] = z;

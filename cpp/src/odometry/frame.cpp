@@ -127,6 +127,35 @@ const ReferencePoints& RgbdFrame::referencePoints(int l, const SelectionParams& 
   return *lv.references.back().second;
 }
 
+namespace {
+
+/// Pass 1 of selectReferencePoints on one row: mask[u] = 1 for the selected pixels u in
+/// [1, w-1), returns their number. A function of its own with restrict pointers and int
+/// arithmetic only (no bool), so that the loop vectorises. geometric_row: the row is even and
+/// the depth term is on (pixels of even u with a defined depth gradient are kept too).
+int markRow(const float* __restrict ir, const float* __restrict iu, const float* __restrict id,
+            const float* __restrict zr, const float* __restrict zu, const float* __restrict zd,
+            std::uint8_t* __restrict mask, int w, float g2min, bool geometric_row) {
+  const int geo = geometric_row ? 1 : 0;
+  int n = 0;
+  for (int u = 1; u < w - 1; ++u) {
+    const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
+    const float gy = 0.5f * (id[u] - iu[u]);
+    const int textured = gx * gx + gy * gy >= g2min;
+    // Pixels without intensity gradient carry only geometric information, which varies
+    // slowly over smooth surfaces: keep every other one in each direction.
+    const float zx = zr[u + 1] - zr[u - 1], zy = zd[u] - zu[u];
+    // d - d == 0 exactly when d is finite (inf - inf and NaN - NaN are NaN).
+    const int geometric = geo & ((u & 1) ^ 1) & (zx - zx == 0.f) & (zy - zy == 0.f);
+    const int selected = (zr[u] == zr[u]) & (textured | geometric);  // z == z: valid depth
+    mask[u] = static_cast<std::uint8_t>(selected);
+    n += selected;
+  }
+  return n;
+}
+
+}  // namespace
+
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
                                       const PinholeCamera& cam, const SelectionParams& params, int threads) {
   if (I.width != Z.width || I.height != Z.height || I.width != cam.width() || I.height != cam.height())
@@ -153,8 +182,6 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
   std::vector<std::size_t> count(static_cast<std::size_t>(parts), 0);
 
   parallelFor(run_threads, parts, [&](int k) {
-    // Locals, not captures: the byte stores of the mask may alias anything, and captured values
-    // would be reloaded after each of them, which keeps the loop from vectorising.
     const int wl = w;
     const float g2 = g2min;
     const bool dt = depth_term;
@@ -167,20 +194,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
       const float* zu = Z.row(v - 1);
       const float* zd = Z.row(v + 1);
       std::uint8_t* mask = keep.get() + static_cast<std::ptrdiff_t>(v) * wl;
-      for (int u = 1; u < wl - 1; ++u) {
-        const float z = zr[u];
-        const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
-        const float gy = 0.5f * (id[u] - iu[u]);
-        const bool textured = gx * gx + gy * gy >= g2;
-        // Pixels without intensity gradient carry only geometric information, which varies
-        // slowly over smooth surfaces: keep every other one in each direction.
-        const float zx = zr[u + 1] - zr[u - 1], zy = zd[u] - zu[u];
-        // d - d == 0 exactly when d is finite (inf - inf and NaN - NaN are NaN).
-        const bool geometric = dt & (((u | v) & 1) == 0) & (zx - zx == 0.f) & (zy - zy == 0.f);
-        const bool selected = (z == z) & (textured | geometric);  // z == z: valid depth
-        mask[u] = static_cast<std::uint8_t>(selected);
-        n += selected;
-      }
+      n += markRow(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
     }
     count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
   });
