@@ -361,11 +361,15 @@ def _registry() -> Dict[str, Callable[[], PairMethod]]:
     def make(cls, name, *args, **kwargs):
         return lambda: cls(name, _LABELS[name], *args, **kwargs)
 
+    # Photometric + geometric: the depth residuals, each term normalised by its own Student-t
+    # scale, weighted 0.1. On fr1/xyz weight 1.0 gave 9.4 mm ATE, 0.3 gave 7.6 mm and 0.1
+    # 4.9 mm (photometric alone 4.9 mm): Kinect depth carries systematic errors that an equal
+    # weight lets dominate the photometric term.
     return {
         "densevo_photo_l0": make(DensevoAlign, "densevo_photo_l0"),
         "densevo_photo_l1": make(DensevoAlign, "densevo_photo_l1", finest_level=1),
-        "densevo_geo_l0": make(DensevoAlign, "densevo_geo_l0", geometric_weight=1.0),
-        "densevo_geo_l1": make(DensevoAlign, "densevo_geo_l1", geometric_weight=1.0,
+        "densevo_geo_l0": make(DensevoAlign, "densevo_geo_l0", geometric_weight=0.1),
+        "densevo_geo_l1": make(DensevoAlign, "densevo_geo_l1", geometric_weight=0.1,
                                finest_level=1),
         "opencv_rgb": make(OpenCVOdometry, "opencv_rgb", "RGB"),
         "opencv_rgbd": make(OpenCVOdometry, "opencv_rgbd", "RGB_DEPTH"),

@@ -32,6 +32,15 @@ noise; the methods ran one sequence after the other, all methods of a sequence t
 Command: `{command}`. Libraries: {versions}.
 {updates}
 
+## Targets
+
+The project's performance targets, each computed from rows of this file as ratios of one
+run (a ratio of two rows from different runs is marked and not counted as met).
+Times are medians per frame with 1 thread (wall time, and beside it the CPU time, which other
+processes on the shared cores inflate far less); ATE in mm.
+
+{targets}
+
 ## What is measured
 
 * **Tracking.** Every method aligns each frame with the previous one (frame to frame); the
@@ -69,8 +78,9 @@ Command: `{command}`. Libraries: {versions}.
 ## Method settings
 
 * **densevo**: `densevo.align` with default `AlignOptions` (4 levels, Student-t weights,
-  Gauss-Newton), photometric only, or with `geometric_weight=1.0` (photometric + depth
-  residuals); *level 0* tracks down to full resolution, *level 1* stops at half resolution
+  Gauss-Newton), photometric only, or with `geometric_weight=0.1` (photometric + depth
+  residuals, each term normalised by its own Student-t scale; on fr1/xyz a weight of 1.0 gave
+  9.4 mm ATE and 0.1 gave 4.9 mm, because the Kinect depth's systematic errors then dominate); *level 0* tracks down to full resolution, *level 1* stops at half resolution
   (`finest_level=1`). densevo is the only method that models the fr1 lens distortion.
 * **OpenCV**: `cv2.Odometry` of OpenCV 5 (what PyPI serves as
   `opencv-contrib-python-headless`; that build no longer has the 4.x `cv2.rgbd` module) with
@@ -149,6 +159,16 @@ _SHORT = {
 }
 
 
+#: Speed targets of the project: densevo row, reference peer row, largest allowed time ratio.
+TARGET_L0 = ("densevo_photo_l0", "opencv_rgb", 1.0 / 3.0)
+TARGET_L1 = ("densevo_photo_l1", "opencv_rgb", 1.0 / 8.0)
+#: Thread-scaling target: densevo_photo_l0 with 2 threads at least this much faster than with 1.
+TARGET_SPEEDUP = 1.7
+#: The memory run counts as flat when the resident size after the last frame exceeds the one
+#: after 100 frames (allocator and caches warmed up) by less than this share.
+MEMORY_FLAT_GROWTH = 0.05
+
+
 def _fmt(x: Optional[float], digits: int) -> str:
     if x is None or not math.isfinite(x):
         return "-"
@@ -185,7 +205,12 @@ def _table(data: dict, seq: str) -> str:
                  f"{_fmt(k.get('ms_align_median'), 1)})"
         t2 = "-"
         if m in two and two[m].get("status") == "ok":
-            t2 = _fmt(two[m]["metrics"].get("ms_total_median"), 1)
+            if two[m].get("run", 0) == one[m].get("run", 0):
+                t2 = _fmt(two[m]["metrics"].get("ms_total_median"), 1)
+            else:
+                # One row, one run: a 2-thread time of another build is not shown beside
+                # these numbers (it is listed under "Runs without numbers").
+                t2 = "other run"
         a = _fmt(1000.0 * ate[m], 1) if math.isfinite(ate[m]) else "-"
         if m == best and a != "-":
             a = f"**{a}**"
@@ -237,6 +262,395 @@ def _summary(data: dict) -> str:
     return "\n".join(lines) if lines else "_No results._"
 
 
+def _per_frame(r: dict, cpu: bool = False) -> np.ndarray:
+    """Time of each frame 1..N-1 (preparation + alignment) of one job, in ms, in frame order."""
+    prep = np.asarray(r.get("prep_cpu_ms" if cpu else "prep_ms") or [], dtype=np.float64)
+    align = np.asarray(r.get("align_cpu_ms" if cpu else "align_ms") or [], dtype=np.float64)
+    if align.size == 0 or prep.size < align.size + 1:
+        return np.zeros(0)
+    return prep[1:1 + align.size] + align
+
+
+def _expected_frames(data: dict, r: dict, seq_frames: int) -> int:
+    """Frames a job should have tracked: the whole sequence with 1 thread, else the first
+    ``timing_frames`` of its run (0 = all)."""
+    if r.get("threads", 1) == 1:
+        return seq_frames
+    runs = data.get("runs") or []
+    k = r.get("run", 0)
+    args = (runs[k].get("arguments") if 0 <= k < len(runs) else None) or data.get("arguments", {})
+    tf = args.get("timing_frames", 0) or 0
+    return min(seq_frames, int(tf)) if tf > 0 else seq_frames
+
+
+def validate_rows(data: dict) -> tuple:
+    """``(data with only consistent rows, list of problems)``.
+
+    A row is left out when its sequence is not described in the file, or when its frame or
+    pair count disagrees with the sequence's frame count (e.g. a row of a 30-frame run merged
+    into a 300-frame one): its ATE, times and failure count would be of another sequence.
+    """
+    seq_frames = {s["name"]: int(s["frames"]) for s in data.get("sequences", [])}
+    kept, problems = [], []
+    for r in data.get("results", []):
+        where = (f"{peers.label(r.get('method', '?'))} on `{r.get('sequence')}` "
+                 f"({r.get('threads')} thr, run {r.get('run', 0)})")
+        if r.get("sequence") not in seq_frames:
+            problems.append(f"{where}: sequence not described in results.json; row left out.")
+            continue
+        if r.get("status") != "ok":
+            kept.append(r)
+            continue
+        n_seq = seq_frames[r["sequence"]]
+        expected = _expected_frames(data, r, n_seq)
+        frames = r.get("frames")
+        pairs = (r.get("metrics") or {}).get("pairs")
+        n_align = len(r.get("align_ms") or [])
+        if frames != expected or pairs != expected - 1 or n_align != expected - 1:
+            problems.append(f"{where}: {frames} frames, {pairs} pairs, but the sequence has "
+                            f"{n_seq} frames ({expected} expected for this row); row left out.")
+            continue
+        kept.append(r)
+    bases, base_problems = _validate_list(data, data.get("scaling_baselines") or [], seq_frames,
+                                          True)
+    return dict(data, results=kept, scaling_baselines=bases), problems + base_problems
+
+
+def _validate_list(data: dict, rows: List[dict], seq_frames: Dict[str, int],
+                   baseline: bool) -> tuple:
+    """The 1-thread scaling baselines of :func:`validate_rows` (they time ``timing_frames``)."""
+    kept, problems = [], []
+    for r in rows:
+        if r.get("sequence") not in seq_frames or r.get("status") != "ok":
+            continue
+        n_seq = seq_frames[r["sequence"]]
+        expected = _expected_frames(data, dict(r, threads=r.get("baseline_for_threads", 2)), n_seq)
+        if r.get("frames") != expected or len(r.get("align_ms") or []) != expected - 1:
+            problems.append(f"1-thread baseline of {peers.label(r['method'])} on "
+                            f"`{r['sequence']}` (run {r.get('run', 0)}): {r.get('frames')} frames, "
+                            f"{expected} expected; left out.")
+            continue
+        kept.append(r)
+    return kept, problems
+
+
+def _cross_run_cells(data: dict) -> List[str]:
+    """Multi-thread rows not shown in a table because their 1-thread row is of another run."""
+    out = []
+    for r in data["results"]:
+        if r.get("threads", 1) == 1 or r.get("status") != "ok":
+            continue
+        one = _by(data["results"], r["sequence"], 1).get(r["method"])
+        if one and one.get("status") == "ok" and one.get("run", 0) != r.get("run", 0):
+            out.append(f"{peers.label(r['method'])} on `{r['sequence']}`: the {r['threads']}-thread "
+                       f"row is from run {r.get('run', 0)}, the 1-thread row from run "
+                       f"{one.get('run', 0)}; its time "
+                       f"({_fmt(r['metrics'].get('ms_total_median'), 1)} ms) is not shown in the "
+                       "table.")
+    return out
+
+
+def _ok_row(results: List[dict], seq: str, method: str, threads: int = 1) -> Optional[dict]:
+    r = _by(results, seq, threads).get(method)
+    return r if r is not None and r.get("status") == "ok" else None
+
+
+def _missing(results: List[dict], seq: str, method: str, threads: int = 1) -> str:
+    r = _by(results, seq, threads).get(method)
+    if r is None:
+        return f"{peers.label(method)} ({threads} thr) not run"
+    return f"{peers.label(method)} ({threads} thr) {r.get('status')}"
+
+
+def _ate(r: Optional[dict]) -> float:
+    return (r or {}).get("metrics", {}).get("ate_rmse_m", math.nan) if r else math.nan
+
+
+def _speed_target(data: dict, method: str, reference: str, limit: float) -> List[dict]:
+    """Per sequence: time ratio ``method / reference`` (1 thread) and the accuracy beside it."""
+    out = []
+    results = data["results"]
+    for s in data["sequences"]:
+        seq = s["name"]
+        one = {m: r for m, r in _by(results, seq, 1).items() if r.get("status") == "ok"}
+        peer_rows = {m: _ate(r) for m, r in one.items()
+                     if peers.METHOD_INFO.get(m, ("?",))[0] != "densevo" and math.isfinite(_ate(r))}
+        dv_rows = {m: _ate(r) for m, r in one.items()
+                   if peers.METHOD_INFO.get(m, ("?",))[0] == "densevo" and math.isfinite(_ate(r))}
+        row: dict = {"sequence": seq, "frames": s["frames"], "missing": []}
+        dv, ref = one.get(method), one.get(reference)
+        for name, r in ((method, dv), (reference, ref)):
+            if r is None:
+                row["missing"].append(_missing(results, seq, name))
+        if peer_rows:
+            best = min(peer_rows, key=peer_rows.get)
+            row["best_peer"], row["best_peer_ate_m"] = best, peer_rows[best]
+        if dv_rows:
+            best = min(dv_rows, key=dv_rows.get)
+            row["best_densevo"], row["best_densevo_ate_m"] = best, dv_rows[best]
+        if dv is not None:
+            row["ate_m"] = _ate(dv)
+            if "best_peer_ate_m" in row and math.isfinite(row["ate_m"]):
+                row["ate_ok"] = bool(row["ate_m"] <= row["best_peer_ate_m"])
+        if dv is not None and ref is not None:
+            row["same_run"] = dv.get("run", 0) == ref.get("run", 0)
+            for key, metric in (("wall", "ms_total_median"), ("cpu", "cpu_ms_total_median")):
+                a, b = dv["metrics"].get(metric), ref["metrics"].get(metric)
+                row[f"{key}_ms"], row[f"ref_{key}_ms"] = a, b
+                if a is not None and b is not None and b > 0:
+                    row[f"ratio_{key}"] = a / b
+                    row[f"pass_{key}"] = bool(a / b <= limit and row["same_run"])
+        out.append(row)
+    return out
+
+
+def _thread_target(data: dict, method: str = "densevo_photo_l0", threads: int = 2) -> List[dict]:
+    """Per sequence: speed-up of ``method`` with ``threads`` threads over 1 thread, like for like.
+
+    Multi-thread jobs time only the first ``timing_frames`` frames, so the 1-thread median is
+    taken over the same frames (the first entries of the 1-thread job's per-frame list) rather
+    than over the whole sequence, whose later frames may cost more or less.
+    """
+    out = []
+    results = data["results"]
+    for s in data["sequences"]:
+        seq = s["name"]
+        row: dict = {"sequence": seq, "missing": []}
+        one, many = _ok_row(results, seq, method, 1), _ok_row(results, seq, method, threads)
+        if one is None:
+            row["missing"].append(_missing(results, seq, method, 1))
+        if many is None:
+            row["missing"].append(_missing(results, seq, method, threads))
+        if one is not None and many is not None:
+            t_many = _per_frame(many)
+            t_one = _per_frame(one)[:t_many.size]
+            row["same_run"] = one.get("run", 0) == many.get("run", 0)
+            row["frames_timed"] = int(many.get("frames", t_many.size + 1))
+            base = [b for b in data.get("scaling_baselines") or []
+                    if b.get("method") == method and b.get("sequence") == seq
+                    and b.get("baseline_for_threads") == threads and b.get("status") == "ok"
+                    and b.get("run", 0) == many.get("run", 0)]
+            t_base = _per_frame(base[-1])[:t_many.size] if base else np.zeros(0)
+            if t_many.size and t_base.size == t_many.size:
+                row["ms_alone"] = float(np.median(t_base))
+                row["speedup_alone"] = row["ms_alone"] / float(np.median(t_many))
+                row["pass_alone"] = bool(row["speedup_alone"] >= TARGET_SPEEDUP)
+            if t_many.size and t_one.size == t_many.size:
+                row["ms_1"] = float(np.median(t_one))
+                row["ms_n"] = float(np.median(t_many))
+                row["speedup"] = row["ms_1"] / row["ms_n"] if row["ms_n"] > 0 else math.nan
+                row["pass"] = bool(row["speedup"] >= TARGET_SPEEDUP and row["same_run"])
+                cpu_one = _per_frame(one, cpu=True)[:t_many.size]
+                if cpu_one.size == t_many.size and row["ms_n"] > 0:
+                    # The 1-thread jobs run two at a time and share the cores with other work,
+                    # which stretches their wall time more than that of a multi-thread job run
+                    # alone; their CPU time is what one idle core would take.
+                    row["cpu_ms_1"] = float(np.median(cpu_one))
+                    row["speedup_cpu"] = row["cpu_ms_1"] / row["ms_n"]
+                    row["pass_cpu"] = bool(row["speedup_cpu"] >= TARGET_SPEEDUP
+                                           and row["same_run"])
+                cpu_many = _per_frame(many, cpu=True)
+                if cpu_many.size == t_many.size and float(np.sum(t_many)) > 0:
+                    # Cores the job actually kept busy on average: below the thread count when
+                    # other processes took the cores or when part of the work is serial.
+                    row["cores_busy"] = float(np.sum(cpu_many) / np.sum(t_many))
+            else:
+                row["missing"].append(f"the 1-thread run of {peers.label(method)} has fewer "
+                                      "frames than the multi-thread run")
+        out.append(row)
+    return out
+
+
+def _memory_target(data: dict) -> dict:
+    """RSS after 100 frames vs after the last frame of the memory run (``data['memory']``)."""
+    mem = data.get("memory")
+    if not mem:
+        return {"status": "not run"}
+    if mem.get("status") != "ok":
+        return {"status": mem.get("status", "error"), "message": mem.get("message", "")}
+    samples = [(int(k), float(v)) for k, v in mem.get("rss_samples_mb", []) if v is not None]
+    at = dict(samples)
+    last = max(at) if at else 0
+    if 100 not in at or last <= 100:
+        return {"status": "incomplete", "message": "no samples after 100 frames and later"}
+    out = {"status": "ok", "frames": last, "rss_100_mb": at[100], "rss_last_mb": at[last],
+           "ratio": at[last] / at[100], "sequence": mem.get("sequence"),
+           "source_frames": mem.get("source_frames"), "seconds": mem.get("seconds"),
+           "failures": mem.get("failures"), "hwm_mb": mem.get("hwm_mb"),
+           "result_bytes_per_frame": mem.get("result_bytes_per_frame"),
+           "width": mem.get("width"), "height": mem.get("height"), "every": mem.get("every")}
+    out["growth"] = out["ratio"] - 1.0
+    out["flat"] = bool(out["growth"] < MEMORY_FLAT_GROWTH)
+    late = [(k, v) for k, v in samples if k >= 100]
+    if len(late) >= 3:
+        k, v = np.array(late, dtype=np.float64).T
+        # Least-squares slope: a trend that one sample taken while a frame is in flight
+        # (a few MB up or down) does not move much.
+        out["slope_mb_per_1000"] = float(np.polyfit(k, v, 1)[0] * 1000.0)
+    out["rss_max_after_100_mb"] = max(v for _, v in late)
+    return out
+
+
+def compute_targets(data: dict) -> dict:
+    """The numbers of the Targets section (``data``: results.json, after :func:`validate_rows`)."""
+    return {
+        "l0": _speed_target(data, *TARGET_L0),
+        "l1": _speed_target(data, *TARGET_L1),
+        "threads": _thread_target(data),
+        "memory": _memory_target(data),
+    }
+
+
+def _verdict(ok: Optional[bool], same_run: bool = True) -> str:
+    if ok is None:
+        return "-"
+    if not same_run:
+        return "not same run"
+    return "pass" if ok else "FAIL"
+
+
+def _ms_pair(wall: Optional[float], cpu: Optional[float]) -> str:
+    return f"{_fmt(wall, 1)} ({_fmt(cpu, 1)})"
+
+
+def _mm(x: Optional[float]) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{1000.0 * x:.2f}"
+
+
+def _targets(data: dict) -> str:
+    t = compute_targets(data)
+    dv0, ref, lim0 = TARGET_L0
+    dv1, _, lim1 = TARGET_L1
+    out = []
+
+    def count(rows, key):
+        have = [r for r in rows if key in r]
+        return sum(1 for r in have if r[key]), len(have)
+
+    # (a)
+    out.append(f"**(a) Full resolution, 1 thread:** {peers.label(dv0)} at most 1/3 of "
+               f"{peers.label(ref)}'s time per frame, with an ATE no worse than the best peer "
+               "row (any OpenCV or Open3D row) on every sequence.\n")
+    out.append(f"| sequence | {peers.label(dv0)} ms (CPU) | {peers.label(ref)} ms (CPU) "
+               "| ratio wall | ratio CPU | <= 1/3 wall / CPU | ATE | best peer ATE "
+               "| ATE <= best peer | best densevo row |")
+    out.append("|---|---:|---:|---:|---:|---|---:|---:|---|---|")
+    for r in t["l0"]:
+        same = r.get("same_run", True)
+        best_dv = (f"{peers.label(r['best_densevo'])} ({_mm(r['best_densevo_ate_m'])})"
+                   if "best_densevo" in r else "-")
+        best_peer = (f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
+                     if "best_peer" in r else "none run")
+        out.append(
+            f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
+            f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
+            f"| {_fmt(r.get('ratio_wall'), 3)} | {_fmt(r.get('ratio_cpu'), 3)} "
+            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
+            f"| {_mm(r.get('ate_m'))} | {best_peer} | {_verdict(r.get('ate_ok'))} | {best_dv} |")
+    pw, nw = count(t["l0"], "pass_wall")
+    pc, nc = count(t["l0"], "pass_cpu")
+    pa, na = count(t["l0"], "ate_ok")
+    out.append("")
+    out.append(f"Time ratio <= 1/3 on {pw} of {nw} sequences by wall time and {pc} of {nc} by "
+               f"CPU time; ATE no worse than the best peer on {pa} of {na}."
+               + _missing_text(t["l0"], len(data["sequences"])))
+    # (b)
+    out.append("")
+    out.append(f"**(b) Half resolution, 1 thread:** {peers.label(dv1)} (`finest_level=1`) at "
+               f"most 1/8 of {peers.label(ref)}'s time per frame; accuracy beside it.\n")
+    out.append(f"| sequence | {peers.label(dv1)} ms (CPU) | {peers.label(ref)} ms (CPU) "
+               "| ratio wall | ratio CPU | <= 1/8 wall / CPU | ATE | level 0 ATE | best peer ATE |")
+    out.append("|---|---:|---:|---:|---:|---|---:|---:|---:|")
+    l0_ate = {r["sequence"]: r.get("ate_m") for r in t["l0"]}
+    for r in t["l1"]:
+        same = r.get("same_run", True)
+        best_peer = (f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
+                     if "best_peer" in r else "none run")
+        out.append(
+            f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
+            f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
+            f"| {_fmt(r.get('ratio_wall'), 3)} | {_fmt(r.get('ratio_cpu'), 3)} "
+            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
+            f"| {_mm(r.get('ate_m'))} | {_mm(l0_ate.get(r['sequence']))} | {best_peer} |")
+    pw, nw = count(t["l1"], "pass_wall")
+    pc, nc = count(t["l1"], "pass_cpu")
+    out.append("")
+    out.append(f"Time ratio <= 1/8 on {pw} of {nw} sequences by wall time and {pc} of {nc} by "
+               "CPU time." + _missing_text(t["l1"], len(data["sequences"])))
+    # (c)
+    out.append("")
+    out.append(f"**(c) Two threads:** {peers.label(dv0)} with 2 threads at least "
+               f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time). The 2-thread jobs time only "
+               "the first frames of a sequence, so the 1-thread median here is over the same "
+               "frames. *1 thr alone*: a 1-thread job over the same frames run alone just before "
+               "the 2-thread job, the like-for-like comparison (the verdict of the target). The "
+               "1-thread phase ran two jobs at a time (`--jobs`), so on a loaded machine the "
+               "wall-time speed-up against it comes out too high; the CPU-based one divides the "
+               "1-thread *CPU* time (what an idle core takes) by the 2-thread wall time, which "
+               "errs the other way. "
+               "*cores busy*: CPU time / wall time of the 2-thread job, below 2 when other "
+               "processes held a core.\n")
+    out.append("| sequence | frames timed | 2 thr ms | 1 thr alone ms | speed-up "
+               f"| >= {TARGET_SPEEDUP:g} | 1 thr ms (CPU) in the 1-thread phase "
+               f"| speed-up wall / CPU-based | >= {TARGET_SPEEDUP:g} wall / CPU-based "
+               "| cores busy |")
+    out.append("|---|---:|---:|---:|---:|---|---:|---:|---|---:|")
+    for r in t["threads"]:
+        same = r.get("same_run", True)
+        out.append(f"| `{r['sequence']}` | {r.get('frames_timed', '-')} | {_fmt(r.get('ms_n'), 1)} "
+                   f"| {_fmt(r.get('ms_alone'), 1)} | {_fmt(r.get('speedup_alone'), 2)} "
+                   f"| {_verdict(r.get('pass_alone'))} "
+                   f"| {_ms_pair(r.get('ms_1'), r.get('cpu_ms_1'))} "
+                   f"| {_fmt(r.get('speedup'), 2)} / {_fmt(r.get('speedup_cpu'), 2)} "
+                   f"| {_verdict(r.get('pass'), same)} / {_verdict(r.get('pass_cpu'), same)} "
+                   f"| {_fmt(r.get('cores_busy'), 2)} |")
+    pa, na = count(t["threads"], "pass_alone")
+    ps, ns = count(t["threads"], "pass")
+    pc, nc = count(t["threads"], "pass_cpu")
+    out.append("")
+    out.append(f"Speed-up >= {TARGET_SPEEDUP:g} against the 1-thread job run alone on {pa} of "
+               f"{na} sequences; against the 1-thread phase on {ps} of {ns} by wall time, {pc} "
+               f"of {nc} CPU-based." + _missing_text(t["threads"], len(data["sequences"])))
+    # (d)
+    out.append("")
+    m = t["memory"]
+    out.append(f"**(d) Memory:** resident size flat over a 1000-frame run; criterion: the "
+               f"resident set (VmRSS) after the last frame exceeds the one after 100 frames "
+               f"by less than {100 * MEMORY_FLAT_GROWTH:g} %.\n")
+    if m["status"] == "ok":
+        extra = ""
+        if m.get("result_bytes_per_frame"):
+            extra = (f" `run_sequence` keeps every `FrameResult` (about "
+                     f"{m['result_bytes_per_frame'] / 1024:.1f} KiB each, "
+                     f"{m['result_bytes_per_frame'] * m['frames'] / 2 ** 20:.1f} MiB over the run), "
+                     "which is part of that growth.")
+        out.append(
+            f"densevo `Odometry` (default options, 1 thread) through `run_sequence` over "
+            f"{m['frames']} frames at {m.get('width')}x{m.get('height')}, the first "
+            f"{m.get('source_frames')} frames of `{m.get('sequence')}` played forwards and "
+            f"backwards and read from disk for every frame; VmRSS sampled every "
+            f"{m.get('every')} frames. After 100 frames **{m['rss_100_mb']:.1f} MB**, after "
+            f"{m['frames']} **{m['rss_last_mb']:.1f} MB**: ratio {m['ratio']:.3f} (growth "
+            f"{100 * m['growth']:+.1f} %), **{'flat' if m['flat'] else 'NOT flat'}**. Largest "
+            f"sample from frame 100 on {m['rss_max_after_100_mb']:.1f} MB; least-squares trend "
+            f"{_fmt(m.get('slope_mb_per_1000'), 2)} MB per 1000 frames; peak (VmHWM) "
+            f"{_fmt(m.get('hwm_mb'), 1)} MB; {m.get('failures')} failed frames; "
+            f"{_fmt(m.get('seconds'), 0)} s." + extra)
+    elif m["status"] == "not run":
+        out.append("Not run in this results file (`--no-memory`, or a file from before the "
+                   "memory run existed).")
+    else:
+        out.append(f"No result: {m['status']}. {m.get('message', '')}".rstrip())
+    return "\n".join(out)
+
+
+def _missing_text(rows: List[dict], total: int) -> str:
+    missing = [f"`{r['sequence']}`: {', '.join(r['missing'])}" for r in rows if r["missing"]]
+    if not missing:
+        return ""
+    return " No ratio where an input row is missing: " + "; ".join(missing) + "."
+
+
 def _cli(data: dict) -> str:
     cli = data.get("cli") or {}
     if not cli:
@@ -254,8 +668,9 @@ def _cli(data: dict) -> str:
     return "\n".join(rows)
 
 
-def _notes(data: dict) -> str:
-    lines = []
+def _notes(data: dict, problems: Optional[List[str]] = None) -> str:
+    lines = [f"* {p}" for p in (problems or [])]
+    lines += [f"* {p}" for p in _cross_run_cells(data)]
     for m, why in (data.get("skipped_methods") or {}).items():
         lines.append(f"* {peers.label(m)}: not run, {why}.")
     seen = set()
@@ -355,7 +770,21 @@ def _command(data: dict) -> str:
             parts.append(f"--{key.replace('_', '-')} {a[key]}")
     if a.get("motion_model") and a["motion_model"] != "identity":
         parts.append(f"--motion-model {a['motion_model']}")
+    multi = a.get("multithread_methods")
+    if multi is not None and list(multi) != list(_default_multithread()):
+        parts.append("--multithread-methods " + (" ".join(multi) if list(multi) != list(
+            peers.ALL_METHODS) else "all"))
+    if a.get("no_memory"):
+        parts.append("--no-memory")
+    elif a.get("memory_frames", 1000) != 1000:
+        parts.append(f"--memory-frames {a['memory_frames']}")
     return " ".join(parts)
+
+
+def _default_multithread() -> tuple:
+    """The default of ``--multithread-methods`` (as in run_benchmarks.py, without importing it)."""
+    return tuple(m for m in peers.ALL_METHODS
+                 if peers.METHOD_INFO[m][0] == "densevo") + ("opencv_rgb",)
 
 
 def write_plot(data: dict, path: Path) -> None:
@@ -478,7 +907,12 @@ def _overlap(a: tuple, b: tuple) -> bool:
 
 
 def write_report(data: dict, markdown: Path, plot: Path) -> None:
-    """Write the Markdown report and the plot of ``data`` (the content of results.json)."""
+    """Write the Markdown report and the plot of ``data`` (the content of results.json).
+
+    Rows whose frame count disagrees with their sequence are left out of every table and
+    listed at the end (:func:`validate_rows`).
+    """
+    data, problems = validate_rows(data)
     a = data.get("arguments", {})
     tables = []
     for s in data["sequences"]:
@@ -499,6 +933,12 @@ def write_report(data: dict, markdown: Path, plot: Path) -> None:
         parallel_note += f"runs with {', '.join(map(str, extra))} threads ran one at a time."
     else:
         parallel_note += "only 1 thread was timed in this run."
+    multi = a.get("multithread_methods")
+    if extra and multi is not None and set(a.get("methods", [])) - set(multi):
+        parallel_note += (" Only " + ", ".join(peers.label(m) for m in peers.ALL_METHODS
+                                               if m in multi and m in a.get("methods", []))
+                          + " were timed with more threads (`--multithread-methods`); the "
+                          "2-thread column of the others is empty.")
     motion = ("the identity" if a.get("motion_model", "identity") == "identity"
               else "the previous frame's motion (constant velocity) where the method takes one")
     text = TEMPLATE.format(
@@ -515,7 +955,8 @@ def write_report(data: dict, markdown: Path, plot: Path) -> None:
         tables="\n\n".join(tables),
         cli=_cli(data),
         statuses=_statuses(data),
-        notes=_notes(data),
+        targets=_targets(data),
+        notes=_notes(data, problems),
     )
     markdown.parent.mkdir(parents=True, exist_ok=True)
     markdown.write_text(text)

@@ -11,6 +11,11 @@ preparation (decoded arrays -> the method's frame object) and the alignment call
 ``time.perf_counter``; image decoding is not timed. The chained trajectory is evaluated
 against the ground truth (ATE RMSE, RPE over 1 s and per frame, ``densevo.eval``).
 
+Multi-thread jobs (densevo and OpenCV RGB by default) time the first ``--timing-frames``
+frames, densevo_photo_l0's after a 1-thread job over the same frames run alone, for a
+like-for-like speed-up. A memory run (its own process) tracks a 1000-frame ping-pong stream
+with ``densevo.odometry.run_sequence`` and samples VmRSS every 50 frames.
+
 Results go to ``<work>/results.json``; the report (``docs/benchmarks.md``) and the plot
 (``docs/benchmarks.png``) are generated from it by ``bench/report.py``. See bench/README.md.
 """
@@ -27,7 +32,7 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -45,6 +50,26 @@ import peers  # noqa: E402
 import sequences  # noqa: E402
 
 DEFAULT_WORK = Path("/tmp/densevo-bench")
+
+#: Methods timed with more than one thread unless --multithread-methods says otherwise: the
+#: project's thread-scaling target concerns densevo, and OpenCV RGB is the peer its speed
+#: targets are stated against. Timing every peer again with two threads took a fifth of a full
+#: run (Open3D legacy alone 5 min) for numbers no target uses.
+DEFAULT_MULTITHREAD_METHODS: Tuple[str, ...] = tuple(
+    m for m in peers.ALL_METHODS if peers.METHOD_INFO[m][0] == "densevo") + ("opencv_rgb",)
+
+#: Methods whose multi-thread jobs get a 1-thread job over the same frames, run alone just
+#: before them, for the thread-scaling target of the report.
+SCALING_BASELINE_METHODS: Tuple[str, ...] = ("densevo_photo_l0",)
+
+#: Frames of the rendered sequence the memory run replays (stored once as raw arrays, 1.5 MB
+#: each at 640x480): 30 frames ping-pong 1000 steps with a reversal every 29 frames.
+MEMORY_SOURCE_FRAMES = 30
+
+#: Rough CPU cost per frame of each family relative to densevo, used only to start the longest
+#: 1-thread jobs first when no earlier results.json gives their duration (from a full run on
+#: the development machine: Open3D legacy about 0.5 s per frame, the others 10-100 ms).
+_RELATIVE_COST = {"densevo": 1.0, "OpenCV": 2.0, "Open3D tensor": 3.0, "Open3D legacy": 20.0}
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,6 +192,83 @@ def run_worker(spec_path: str) -> int:
         result["message"] = f"{type(exc).__name__}: {exc}"
         result["traceback"] = traceback.format_exc()[-4000:]
     write()
+    return 0
+
+
+def _vm_rss_mb() -> Optional[float]:
+    """Current resident set of this process (VmRSS), in MiB."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _result_bytes(result) -> int:
+    """Approximate size of one FrameResult: the object and its fields (arrays included)."""
+    fields = getattr(result, "__dataclass_fields__", {})
+    return int(sys.getsizeof(result) + sum(sys.getsizeof(getattr(result, k)) for k in fields))
+
+
+def run_memory_worker(spec_path: str) -> int:
+    """Track a long ping-pong stream with ``densevo.odometry.run_sequence`` and sample VmRSS.
+
+    The stream (``spec['frames']`` steps, :class:`sequences.PingPongSequence`) replays the
+    first ``spec['source_frames']`` frames of a rendered sequence forwards and backwards,
+    reading every frame from disk (:class:`sequences.RawFrames`), so the run does what a long
+    live run does (read, build the frame, track in a prefetching loop, keep the per-frame
+    results) without rendering a long sequence. Default :class:`OdometryOptions` with one
+    thread. The resident size is sampled before the first frame and after every
+    ``spec['every']`` frames.
+    """
+    spec = json.loads(Path(spec_path).read_text())
+    out_path = Path(spec["output"])
+    result: Dict = {"status": "error", "sequence": spec["sequence"]["name"],
+                    "frames": int(spec["frames"]), "every": int(spec["every"])}
+    try:
+        import densevo
+        from densevo.odometry import OdometryOptions, run_sequence
+
+        seq_info = sequences.BenchSequence.from_json(spec["sequence"])
+        source = sequences.raw_frames(Path(seq_info.folder), Path(spec["cache"]),
+                                      int(spec["source_frames"]))
+        stream = sequences.PingPongSequence(source, int(spec["frames"]))
+        fx, fy, cx, cy, w, h = seq_info.camera
+        camera = densevo.PinholeCamera(
+            fx, fy, cx, cy, int(w), int(h),
+            distortion=None if seq_info.distortion is None else list(seq_info.distortion))
+        options = OdometryOptions(align=densevo.AlignOptions(threads=1),
+                                  depth_scale=float(seq_info.depth_scale))
+        every = int(spec["every"])
+        samples = [[0, _vm_rss_mb()]]
+
+        def on_frame(r) -> None:
+            done = int(r.index) + 1
+            if done % every == 0:
+                samples.append([done, _vm_rss_mb()])
+
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        run = run_sequence(stream, options, camera=camera, on_frame=on_frame)
+        result.update({
+            "status": "ok", "source_frames": len(source), "width": int(w), "height": int(h),
+            "tracked": run.tracked, "failures": run.failures, "median_align_ms": run.median_ms,
+            "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+            "rss_samples_mb": samples, "hwm_mb": _vm_hwm_mb(),
+            # run_sequence keeps every FrameResult; their size is part of the growth.
+            "result_bytes_per_frame": _result_bytes(run.results[-1]) if run.results else None,
+            "versions": {"densevo": getattr(densevo, "__version__", "unknown")},
+        })
+    except Exception as exc:  # reported, the benchmark goes on
+        import traceback
+
+        result["message"] = f"{type(exc).__name__}: {exc}"
+        result["traceback"] = traceback.format_exc()[-4000:]
+    tmp = out_path.with_suffix(".partial")
+    tmp.write_text(json.dumps(result))
+    os.replace(tmp, out_path)
     return 0
 
 
@@ -302,6 +404,40 @@ def _metrics(job_result: dict, groundtruth) -> dict:
     return out
 
 
+def longest_first(specs: List[dict], previous: Optional[dict]) -> List[dict]:
+    """``specs`` sorted by expected duration, longest first.
+
+    With several jobs at a time, starting the long ones first keeps a single long job from
+    running alone at the end while the other cores idle. The duration comes from an earlier
+    results.json of the same work folder (seconds of the same job) where it has one, else from
+    the frame count times :data:`_RELATIVE_COST`, scaled to seconds by the earlier results too
+    when possible.
+    """
+    known: Dict[tuple, float] = {}
+    per_unit: List[float] = []
+    for r in (previous or {}).get("results", []):
+        if r.get("status") != "ok" or not r.get("process_seconds"):
+            continue
+        key = (r["method"], r["sequence"], r["threads"], r.get("frames"))
+        known[key] = float(r["process_seconds"])
+        fam = peers.METHOD_INFO.get(r["method"], ("densevo",))[0]
+        if r.get("frames"):
+            per_unit.append(r["process_seconds"] / (r["frames"] * _RELATIVE_COST.get(fam, 1.0)))
+    scale = float(np.median(per_unit)) if per_unit else 0.05
+
+    def expected(spec: dict) -> float:
+        frames = spec["sequence"]["frames"]
+        if spec.get("max_frames"):
+            frames = min(frames, int(spec["max_frames"]))
+        key = (spec["method"], spec["sequence"]["name"], spec["threads"], frames)
+        if key in known:
+            return known[key]
+        fam = peers.METHOD_INFO.get(spec["method"], ("densevo",))[0]
+        return scale * frames * _RELATIVE_COST.get(fam, 1.0)
+
+    return sorted(specs, key=expected, reverse=True)
+
+
 def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) -> List[dict]:
     """Run worker jobs (at most ``parallel`` at once), return their result dicts in order."""
     jobs_dir = work / "jobs"
@@ -318,7 +454,8 @@ def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) 
                               "threads": spec["threads"], "status": "self_check_failed",
                               "self_check": aborted[spec["method"]]}
                 continue
-            tag = f"{spec['method']}__{spec['sequence']['name']}__t{spec['threads']}"
+            tag = (f"{spec['method']}__{spec['sequence']['name']}__t{spec['threads']}"
+                   + ("__alone" if spec.get("baseline") else ""))
             spec["output"] = str(jobs_dir / f"{tag}.json")
             spec_path = jobs_dir / f"{tag}.spec.json"
             spec_path.write_text(json.dumps(spec))
@@ -364,6 +501,52 @@ def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) 
                     f"peak {res['peak_mb']:.0f} MB, {res['process_seconds']:.0f} s")
             results[k] = res
     return results  # type: ignore[return-value]
+
+
+def run_memory(seq: sequences.BenchSequence, work: Path, frames: int, every: int,
+               timeout: float) -> dict:
+    """Run :func:`run_memory_worker` in its own process (one thread) and return its result."""
+    jobs_dir = work / "jobs"
+    jobs_dir.mkdir(parents=True, exist_ok=True)
+    out = jobs_dir / "memory.json"
+    spec = {"sequence": seq.to_json(), "frames": int(frames), "every": int(every),
+            "output": str(out), "source_frames": MEMORY_SOURCE_FRAMES,
+            "cache": str(work / "memory_frames" / seq.name)}
+    spec_path = jobs_dir / "memory.spec.json"
+    spec_path.write_text(json.dumps(spec))
+    if out.exists():
+        out.unlink()
+    t0 = time.perf_counter()
+    with open(jobs_dir / "memory.log", "w") as log_file:
+        try:
+            p = subprocess.run(
+                [sys.executable, str(Path(__file__).resolve()), "--memory-worker", str(spec_path)],
+                env=_worker_env(1), stdout=log_file, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return {"status": "timeout", "sequence": seq.name, "frames": frames,
+                    "message": f"killed after {timeout:.0f} s"}
+    if out.exists():
+        res = json.loads(out.read_text())
+    else:
+        res = {"status": "crashed", "sequence": seq.name, "frames": frames,
+               "message": f"exit code {p.returncode}, see {jobs_dir / 'memory.log'}"}
+    res["process_seconds"] = time.perf_counter() - t0
+    return res
+
+
+def memory_sequence(seqs: List[sequences.BenchSequence], work: Path, frames: int,
+                    log) -> sequences.BenchSequence:
+    """The rendered sequence the memory run replays: ``synth_slow`` of this run, else another
+    synthetic sequence of this run, else ``synth_slow`` rendered (or reused) with at most 30
+    frames, which is enough for a ping-pong stream."""
+    synthetic = [s for s in seqs if s.name in sequences.SYNTHETIC]
+    for s in synthetic:
+        if s.name == "synth_slow":
+            return s
+    if synthetic:
+        return synthetic[0]
+    return sequences.prepare_sequences(["synth_slow"], work, min(frames, 30), jobs=1, log=log)[0]
 
 
 def run_cli(seq: sequences.BenchSequence, work: Path, template: str, max_frames: Optional[int],
@@ -430,13 +613,20 @@ def _load() -> List[float]:
         return []
 
 
+def _update_conflicts(old: dict, new_sequences: List[dict]) -> List[str]:
+    """Sequences whose frame count here differs from the stored results (``--update`` refuses
+    them: the merged tables would mix rows of two sequence lengths)."""
+    old_frames = {s["name"]: s["frames"] for s in old.get("sequences", [])}
+    return [f"{s['name']} has {s['frames']} frames here but {old_frames[s['name']]} in the "
+            f"stored results" for s in new_sequences
+            if s["name"] in old_frames and old_frames[s["name"]] != s["frames"]]
+
+
 def _merge(old: dict, new: dict, run_info: dict) -> dict:
-    """``old`` results with the rows (and CLI entries) of ``new`` replacing theirs."""
-    old_frames = {s["name"]: s["frames"] for s in old["sequences"]}
-    for s in new["sequences"]:
-        if s["name"] in old_frames and old_frames[s["name"]] != s["frames"]:
-            raise SystemExit(f"--update: {s['name']} has {s['frames']} frames here but "
-                             f"{old_frames[s['name']]} in the stored results; use the same --frames")
+    """``old`` results with the rows (and CLI entries, memory run) of ``new`` replacing theirs."""
+    conflicts = _update_conflicts(old, new["sequences"])
+    if conflicts:
+        raise SystemExit("--update: " + "; ".join(conflicts) + "; use the same --frames")
     runs = old.get("runs") or [{k: old.get(k) for k in ("started_utc", "load_average_start",
                                                         "load_average_end", "arguments",
                                                         "densevo_build")}]
@@ -450,6 +640,16 @@ def _merge(old: dict, new: dict, run_info: dict) -> dict:
     merged["sequences"] = old["sequences"] + [s for s in new["sequences"] if s["name"] not in names]
     merged["skipped_methods"] = {**old.get("skipped_methods", {}), **new["skipped_methods"]}
     merged["cli"] = dict(old.get("cli") or {})
+    new_base = {(r["method"], r["sequence"], r.get("baseline_for_threads"))
+                for r in new.get("scaling_baselines", [])}
+    merged["scaling_baselines"] = [
+        dict(r, run=r.get("run", 0)) for r in old.get("scaling_baselines", [])
+        if (r["method"], r["sequence"], r.get("baseline_for_threads")) not in new_base
+    ] + list(new.get("scaling_baselines", []))
+    if new.get("memory") is not None:
+        merged["memory"] = new["memory"]
+    elif old.get("memory") is not None:
+        merged["memory"] = dict(old["memory"], run=old["memory"].get("run", 0))
     merged["runs"] = runs + [run_info]
     return merged
 
@@ -475,6 +675,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timing-frames", type=int, default=30,
                    help="runs with more than one thread only time the first N frames of each "
                         "sequence (accuracy comes from the 1-thread runs); 0 = all frames")
+    p.add_argument("--multithread-methods", nargs="+", default=None, metavar="METHOD",
+                   help="methods timed with more than one thread (default: the densevo methods "
+                        "and opencv_rgb, the peer of the project's speed targets; 'all' = every "
+                        "method of --methods)")
+    p.add_argument("--no-memory", action="store_true",
+                   help="skip the memory run (densevo Odometry over a long ping-pong stream)")
+    p.add_argument("--memory-frames", type=int, default=1000,
+                   help="length of the memory run's stream")
     p.add_argument("--jobs", type=int, default=2,
                    help="1-thread runs executed at the same time (one per core); runs with more "
                         "threads always run alone")
@@ -497,6 +705,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "the same method, sequence and thread count, all other rows are kept "
                         "(e.g. re-run the densevo methods after a rebuild)"),
     p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--memory-worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.frames is None:
         args.frames = 30 if args.quick else 300
@@ -506,6 +715,17 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--frames must be at least 3")
     if any(t < 1 for t in args.threads):
         p.error("--threads must be positive")
+    if args.multithread_methods is None:
+        args.multithread_methods = list(DEFAULT_MULTITHREAD_METHODS)
+    elif args.multithread_methods == ["all"]:
+        args.multithread_methods = list(peers.ALL_METHODS)
+    else:
+        unknown = [m for m in args.multithread_methods if m not in peers.ALL_METHODS]
+        if unknown:
+            p.error(f"--multithread-methods: unknown {unknown}; choose from "
+                    f"{list(peers.ALL_METHODS)} or 'all'")
+    if args.memory_frames < 200:
+        p.error("--memory-frames must be at least 200 (the report compares frame 100 with the end)")
     return args
 
 
@@ -513,6 +733,8 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.worker:
         return run_worker(args.worker)
+    if args.memory_worker:
+        return run_memory_worker(args.memory_worker)
     import report
 
     work: Path = args.work
@@ -538,6 +760,12 @@ def main(argv=None) -> int:
     log(f"densevo snapshot: {build.get('extension', 'no extension')} built "
         f"{build.get('extension_mtime_utc', '?')}")
     seqs = sequences.prepare_sequences(args.sequences, work, args.frames, jobs=2, log=log)
+    previous = json.loads(results_path.read_text()) if results_path.is_file() else None
+    if args.update and previous is not None:
+        # Checked before any job runs: finding it at the merge would waste the whole run.
+        conflicts = _update_conflicts(previous, [s.to_json() for s in seqs])
+        if conflicts:
+            raise SystemExit("--update: " + "; ".join(conflicts) + "; use the same --frames")
     t_prepared = time.perf_counter()
 
     check_pair = work / "self_check_pair.npz"
@@ -558,27 +786,73 @@ def main(argv=None) -> int:
             log(f"skipping {m}: {why}")
 
     all_results: List[dict] = []
-    for threads in args.threads:
+    baselines: List[dict] = []
+    memory: Optional[dict] = None
+    phase_seconds: Dict[str, float] = {}
+
+    def memory_run() -> dict:
+        seq = memory_sequence(seqs, work, args.frames, log)
+        log(f"memory: densevo Odometry over {args.memory_frames} frames replayed from "
+            f"{seq.name} ({seq.frames} frames) ...")
+        t0 = time.perf_counter()
+        res = run_memory(seq, work, args.memory_frames, 50, args.timeout)
+        phase_seconds["memory"] = time.perf_counter() - t0
+        samples = res.get("rss_samples_mb") or []
+        log(f"  {res['status']}: " + (f"RSS {samples[2][1]:.0f} MB after {samples[2][0]} frames, "
+                                      f"{samples[-1][1]:.0f} MB after {samples[-1][0]}, "
+                                      f"{res['seconds']:.0f} s"
+                                      if res["status"] == "ok" and len(samples) > 2
+                                      else res.get("message", "")))
+        return res
+
+    for threads in sorted(args.threads):
         max_frames = None
         if threads > 1 and args.timing_frames > 0:
             max_frames = args.timing_frames
-        specs = [{"method": m, "sequence": s.to_json(), "threads": threads,
-                  "max_frames": max_frames, "motion_model": args.motion_model,
-                  "check_pair": str(check_pair)}
-                 for s in seqs for m in methods]
+        timed = methods if threads == 1 else [m for m in methods if m in args.multithread_methods]
+        specs = []
+        for s in seqs:
+            for m in timed:
+                spec = {"method": m, "sequence": s.to_json(), "threads": threads,
+                        "max_frames": max_frames, "motion_model": args.motion_model,
+                        "check_pair": str(check_pair)}
+                if threads > 1 and m in SCALING_BASELINE_METHODS:
+                    # The same frames with 1 thread, alone and just before: the 1-thread phase
+                    # ran two jobs at a time, so its wall times are not comparable with a job
+                    # that had the machine to itself.
+                    specs.append(dict(spec, threads=1, baseline=True))
+                specs.append(spec)
         parallel = max(1, args.jobs) if threads == 1 else 1
+        if parallel > 1:
+            specs = longest_first(specs, previous)
         log(f"{len(specs)} runs with {threads} thread(s), {parallel} at a time"
             + (f", first {max_frames} frames" if max_frames else "") + " ...")
-        all_results.extend(run_jobs(specs, work, parallel, args.timeout, log))
+        t0 = time.perf_counter()
+        for spec, res in zip(specs, run_jobs(specs, work, parallel, args.timeout, log)):
+            if spec.get("baseline"):
+                res["baseline_for_threads"] = threads
+                baselines.append(res)
+            else:
+                all_results.append(res)
+        phase_seconds[f"threads_{threads}"] = time.perf_counter() - t0
+        if threads == 1 and not args.no_memory:
+            # Alone, between the phases: it must not share the cores with timed jobs.
+            memory = memory_run()
+    if memory is None and not args.no_memory:
+        memory = memory_run()
 
     from densevo import io
 
     gts = {s.name: io.read_trajectory(Path(s.folder) / "groundtruth.txt") for s in seqs}
     traj_dir = work / "trajectories"
     traj_dir.mkdir(exist_ok=True)
-    for res in all_results:
+    for res in all_results + baselines:
         if res.get("status") == "ok":
             res["metrics"] = _metrics(res, gts[res["sequence"]])
+            if res.get("baseline_for_threads"):
+                res.pop("poses", None)
+                res.pop("align_status", None)
+                continue
             poses = np.asarray(res["poses"], dtype=np.float64).reshape(-1, 4, 4)
             path = traj_dir / f"{res['method']}__{res['sequence']}__t{res['threads']}.txt"
             io.write_trajectory(path, io.Trajectory(np.asarray(res["stamps"]), poses))
@@ -602,24 +876,32 @@ def main(argv=None) -> int:
         "sequences": [s.to_json() for s in seqs],
         "skipped_methods": skipped,
         "results": all_results,
+        "scaling_baselines": baselines,
         "cli": {},
+        "memory": memory,
         "seconds_preparing_sequences": t_prepared - t_begin,
+        "phase_seconds": phase_seconds,
         "seconds_total": time.perf_counter() - t_begin,
     }
     run_info = {k: data[k] for k in ("started_utc", "load_average_start", "load_average_end",
                                      "arguments", "densevo_build")}
     run_info["methods"] = methods
+    run_info["phase_seconds"] = phase_seconds
+    run_info["seconds_preparing_sequences"] = data["seconds_preparing_sequences"]
     run_info["sequence_names"] = [s.name for s in seqs]
     if args.update and results_path.is_file():
         data = _merge(json.loads(results_path.read_text()), data, run_info)
     else:
         data["runs"] = [run_info]
-    for res in all_results:
+    for res in all_results + baselines:
         res["run"] = len(data["runs"]) - 1
+    if memory is not None:
+        memory["run"] = len(data["runs"]) - 1
     # Written now and again after the CLI runs, so that a late failure loses nothing.
     results_path.write_text(json.dumps(data, indent=1))
 
     if not args.no_cli:
+        t_cli = time.perf_counter()
         for s in seqs:
             log(f"densevo run on {s.name} ...")
             r = run_cli(s, work, args.cli_args, None, args.timeout)
@@ -627,6 +909,7 @@ def main(argv=None) -> int:
             data["cli"][s.name] = r
             log(f"  {r.get('status')}: "
                 + (f"{r['fps']:.1f} fps" if "fps" in r else r.get("message", "")))
+        phase_seconds["cli"] = time.perf_counter() - t_cli
     data["runs"][-1]["seconds_total"] = time.perf_counter() - t_begin
     if not args.update:
         data["seconds_total"] = data["runs"][-1]["seconds_total"]

@@ -231,6 +231,127 @@ def prepare_sequences(names: List[str], work: Path, frames: int, jobs: int = 2,
     return out
 
 
+def pingpong_index(step: int, frames: int) -> int:
+    """Frame index of ``step`` in a stream that plays ``frames`` frames forwards, then
+    backwards, and so on: 0, 1, ..., N-1, N-2, ..., 0, 1, ...
+
+    Consecutive steps are always neighbouring frames, so the camera motion stays continuous
+    (it reverses at the ends) and a stream of any length can be tracked on a short rendered
+    sequence.
+    """
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    if step < 0:
+        raise ValueError(f"step must be >= 0, got {step}")
+    if frames == 1:
+        return 0
+    period = 2 * (frames - 1)
+    m = step % period
+    return m if m < frames else period - m
+
+
+class PingPongSequence:
+    """A stream of ``length`` frames read from a TUM sequence by :func:`pingpong_index`.
+
+    ``source`` is a :class:`densevo.io.TumSequence` or :class:`RawFrames`. The stream offers
+    what :func:`densevo.odometry.run_sequence` uses of a sequence (``len``, ``timestamps``,
+    ``read_frame``, ``rgb_paths``); pass the camera to ``run_sequence`` explicitly. Every
+    :meth:`read_frame` reads the source frame from disk again, as a live run over new frames
+    would; nothing is kept in memory. Timestamps advance by the source's median frame spacing,
+    so they keep increasing when the playback reverses.
+    """
+
+    def __init__(self, source, length: int) -> None:
+        if length < 1:
+            raise ValueError(f"length must be >= 1, got {length}")
+        self.source = source
+        self.length = int(length)
+        stamps = np.asarray(source.timestamps, dtype=np.float64)
+        dt = float(np.median(np.diff(stamps))) if stamps.size > 1 else 1.0 / 30.0
+        start = float(stamps[0]) if stamps.size else 0.0
+        self._timestamps = start + dt * np.arange(self.length)
+
+    def __len__(self) -> int:
+        return self.length
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return self._timestamps
+
+    @property
+    def rgb_paths(self) -> List[Path]:
+        n = len(self.source)
+        return [self.source.rgb_paths[pingpong_index(k, n)] for k in range(self.length)]
+
+    def read_frame(self, index: int):
+        """``(rgb, depth)`` of stream step ``index``, decoded from the source's files."""
+        if not 0 <= index < self.length:
+            raise IndexError(f"stream step {index} outside 0..{self.length - 1}")
+        return self.source.read_frame(pingpong_index(index, len(self.source)))
+
+
+class RawFrames:
+    """Frames of a TUM folder stored once as uncompressed ``.npy`` arrays.
+
+    Offers ``len``, ``timestamps``, ``read_frame``, ``rgb_paths`` like
+    :class:`densevo.io.TumSequence`. :meth:`read_frame` reads the two arrays from disk on every
+    call (new arrays each time, as decoding would allocate them), at a small fraction of the
+    cost of decoding the PNGs: PNG decoding of a 640x480 pair takes about as long as tracking
+    it, and would double a long run that exists to watch the tracker's memory.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        meta = json.loads((self.folder / _MARKER).read_text())
+        self._timestamps = np.asarray(meta["timestamps"], dtype=np.float64)
+        self.rgb_paths = [self.folder / f"rgb_{i:04d}.npy" for i in range(len(self._timestamps))]
+        self.depth_paths = [self.folder / f"depth_{i:04d}.npy"
+                            for i in range(len(self._timestamps))]
+
+    def __len__(self) -> int:
+        return len(self.rgb_paths)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return self._timestamps
+
+    def read_frame(self, index: int):
+        """``(rgb (H,W,3) uint8, depth (H,W) uint16)`` of frame ``index``, read from disk."""
+        return np.load(self.rgb_paths[index]), np.load(self.depth_paths[index])
+
+
+def raw_frames(source: Path, target: Path, count: int) -> RawFrames:
+    """The first ``count`` frames of the TUM folder ``source`` as :class:`RawFrames` in
+    ``target``, written once and reused while source and count are unchanged."""
+    from densevo import io
+
+    params = {"source": str(Path(source).resolve()), "count": int(count)}
+    target = Path(target)
+    marker = target / _MARKER
+    if marker.is_file():
+        try:
+            if json.loads(marker.read_text())["params"] == params:
+                return RawFrames(target)
+        except (ValueError, KeyError):
+            pass
+    seq = io.load_sequence(source)
+    n = min(int(count), len(seq))
+    staging = target.with_name(target.name + ".partial")
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    for i in range(n):
+        rgb, depth = seq.read_frame(i)
+        np.save(staging / f"rgb_{i:04d}.npy", np.ascontiguousarray(rgb))
+        np.save(staging / f"depth_{i:04d}.npy", np.ascontiguousarray(depth))
+    stamps = [float(t) for t in np.asarray(seq.timestamps)[:n]]
+    (staging / _MARKER).write_text(json.dumps({"params": params, "timestamps": stamps}))
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(staging, target)
+    return RawFrames(target)
+
+
 def _densevo_version() -> str:
     import densevo
 
