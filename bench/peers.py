@@ -118,7 +118,8 @@ class DensevoAlign(PairMethod):
         if self._options is None:
             self.set_threads(1)
         frame = densevo.RgbdFrame(rgb, depth, self._pinhole(camera), depth_scale=depth_scale,
-                                  threads=self._options.threads)
+                                  threads=self._options.threads,
+                                  finest_level=self._options.finest_level)
         coarsest = min(self._options.levels, frame.max_levels) - 1
         frame.intensity(coarsest)
         return frame

@@ -455,3 +455,82 @@ TEST(Undistortion, EveryPixelFollowsTheBilinearAndNearestRules) {
   EXPECT_GT(blended, 1000u);
   EXPECT_GT(nearest, 100u);
 }
+
+// Depth downsampling (vector path for 8 outputs at a time) against its rule written out: the
+// mean of the valid samples within 3 % of the nearest, NaN when none is valid.
+TEST(Pyramid, DepthDownsamplingFollowsItsRuleEverywhere) {
+  const RawFrame raw;
+  const Image<float> z = depthFromInput(raw.depthInput(), 0.1f, 10.f);
+  const Image<float> d = downsampleDepth(z.view());
+  ASSERT_EQ(d.width(), raw.w / 2);
+  std::size_t missing = 0, mixed = 0;
+  for (int y = 0; y < d.height(); ++y)
+    for (int x = 0; x < d.width(); ++x) {
+      const float s[4] = {z(2 * x, 2 * y), z(2 * x + 1, 2 * y), z(2 * x, 2 * y + 1), z(2 * x + 1, 2 * y + 1)};
+      float zmin = std::numeric_limits<float>::infinity();
+      for (float v : s)
+        if (!std::isnan(v)) zmin = std::min(zmin, v);
+      float sum = 0.f;
+      int n = 0;
+      for (float v : s)
+        if (!std::isnan(v) && v <= 1.03f * zmin) {
+          sum += v;
+          ++n;
+        }
+      if (n == 0) {
+        ++missing;
+        ASSERT_TRUE(std::isnan(d(x, y))) << x << " " << y;
+      } else {
+        mixed += (n < 4) ? 1 : 0;
+        ASSERT_EQ(d(x, y), sum / static_cast<float>(n)) << x << " " << y;
+      }
+    }
+  EXPECT_GT(missing, 10u);
+  EXPECT_GT(mixed, 100u);
+}
+
+// A frame that is never used at full resolution builds level 1 straight from the raw images;
+// it must agree with the level 1 of the full-resolution path up to resampling differences.
+TEST(Frame, HalfResolutionFrameMatchesTheFullPathAtLevel1) {
+  const RawFrame raw;
+  const PinholeCamera cam = distortedCamera(raw.w, raw.h);
+  ASSERT_TRUE(cam.halfResolutionMap() != nullptr);
+  FrameOptions full_opt, half_opt;
+  half_opt.finest_level = 1;
+  const RgbdFrame full(cam, raw.color(), raw.depthInput(), full_opt);
+  const RgbdFrame half(cam, raw.color(), raw.depthInput(), half_opt);
+  EXPECT_THROW(half.intensity(0), std::invalid_argument);
+  EXPECT_THROW(half.referencePoints(0, {0.02f, false}), std::invalid_argument);
+  const Image<float>& Ia = full.intensity(1);
+  const Image<float>& Ib = half.intensity(1);
+  const Image<float>& Za = full.depth(1);
+  const Image<float>& Zb = half.depth(1);
+  ASSERT_EQ(Ib.width(), raw.w / 2);
+  ASSERT_EQ(Ib.height(), raw.h / 2);
+  double sum_di = 0;
+  std::size_t both = 0, far_apart = 0, only_one = 0;
+  for (int y = 2; y < Ia.height() - 2; ++y)
+    for (int x = 2; x < Ia.width() - 2; ++x) {
+      sum_di += std::abs(Ia(x, y) - Ib(x, y));
+      const bool va = !std::isnan(Za(x, y)), vb = !std::isnan(Zb(x, y));
+      if (va && vb) {
+        ++both;
+        far_apart += std::abs(Za(x, y) - Zb(x, y)) > 0.05f * Za(x, y) ? 1 : 0;  // edges only
+      } else if (va != vb) {
+        ++only_one;
+      }
+    }
+  const std::size_t n = static_cast<std::size_t>(Ia.width() - 4) * static_cast<std::size_t>(Ia.height() - 4);
+  EXPECT_LT(sum_di / static_cast<double>(n), 0.01);  // intensities in [0, 1]
+  EXPECT_GT(both, n / 2);
+  EXPECT_LT(far_apart, both / 50);
+  EXPECT_LT(only_one, n / 20);
+  EXPECT_NEAR(half.validDepthRatio(), full.validDepthRatio(), 0.05);
+  // Coarser levels come from level 1 as usual, and the option is validated.
+  EXPECT_EQ(half.intensity(2).width(), raw.w / 4);
+  FrameOptions bad;
+  bad.finest_level = -1;
+  EXPECT_THROW(RgbdFrame(cam, raw.color(), raw.depthInput(), bad), std::invalid_argument);
+  bad.finest_level = 20;
+  EXPECT_THROW(RgbdFrame(cam, raw.color(), raw.depthInput(), bad), std::invalid_argument);
+}

@@ -261,10 +261,12 @@ NB_MODULE(_core, m) {
   // ---------------------------------------------------------------- Frame
   nb::class_<RgbdFrame>(m, "RgbdFrame",
                         "An RGB-D frame, undistorted once; its pyramid, gradients and reference points are built "
-                        "on first use and kept; `threads` prepare it (results do not depend on it).")
+                        "on first use and kept; `threads` prepare it (results do not depend on it). With lens distortion "
+                        "and `finest_level` >= 1 (the alignment's), level 1 is resampled straight from the raw "
+                        "images and level 0 is never built.")
       .def("__init__",
            [](RgbdFrame* self, nb::handle image, nb::handle depth, const PinholeCamera& camera, double depth_scale,
-              float min_depth, float max_depth, bool smooth, int threads) {
+              float min_depth, float max_depth, bool smooth, int threads, int finest_level) {
              const AnyArray img = asArray(image, "image");
              const AnyArray dep = asArray(depth, "depth");
              const ColorInput ci = colorInput(img);
@@ -274,6 +276,7 @@ NB_MODULE(_core, m) {
              fo.max_depth = max_depth;
              fo.smooth = smooth;
              fo.threads = threads;
+             fo.finest_level = finest_level;
              fo.validate();  // ValueError naming the option before any array is read
              if (ci.width != di.width || ci.height != di.height)
                valueError("depth: shape (" + std::to_string(di.height) + ", " + std::to_string(di.width) +
@@ -286,7 +289,7 @@ NB_MODULE(_core, m) {
              new (self) RgbdFrame(camera, ci, di, fo);
            },
            "image"_a, "depth"_a, "camera"_a, "depth_scale"_a = 5000.0, "min_depth"_a = 0.1f, "max_depth"_a = 10.0f,
-           "smooth"_a = false, "threads"_a = 1)
+           "smooth"_a = false, "threads"_a = 1, "finest_level"_a = 0)
       .def_prop_ro("width", &RgbdFrame::width)
       .def_prop_ro("height", &RgbdFrame::height)
       .def_prop_ro("camera", &RgbdFrame::camera)

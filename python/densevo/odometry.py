@@ -590,6 +590,7 @@ class Odometry:
             image, depth, self._camera, depth_scale=float(o.depth_scale),
             min_depth=float(o.min_depth), max_depth=float(o.max_depth),
             threads=int(self._align.threads),
+            finest_level=int(self._align.finest_level),
         )
 
     def _velocity(self) -> np.ndarray:

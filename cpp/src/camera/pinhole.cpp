@@ -21,21 +21,25 @@ void requireFinite(double v, const char* name) {
     throw std::invalid_argument(std::string("camera: ") + name + " must be finite, got " + std::to_string(v));
 }
 
-std::shared_ptr<const UndistortMap> buildMap(const PinholeCamera& cam) {
+/// The undistortion map of an output grid of w x h pixels whose pixel (u, v) is the undistorted
+/// full-resolution point (scale u + offset, scale v + offset): scale 1, offset 0 for the camera's
+/// own grid, scale 2, offset 1/2 for pyramid level 1.
+std::shared_ptr<const UndistortMap> buildMap(const PinholeCamera& cam, int w, int h, double scale, double offset) {
   auto map = std::make_shared<UndistortMap>();
-  map->width = cam.width();
-  map->height = cam.height();
-  const std::size_t n = static_cast<std::size_t>(cam.width()) * static_cast<std::size_t>(cam.height());
+  map->width = w;
+  map->height = h;
+  const std::size_t n = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
   map->src_x.resize(n);
   map->src_y.resize(n);
   map->base.resize(n);
   map->ax.resize(n);
   map->ay.resize(n);
-  for (int v = 0; v < cam.height(); ++v) {
-    for (int u = 0; u < cam.width(); ++u) {
-      const Eigen::Vector2d xy((u - cam.cx()) / cam.fx(), (v - cam.cy()) / cam.fy());
+  for (int v = 0; v < h; ++v) {
+    for (int u = 0; u < w; ++u) {
+      const double uf = scale * u + offset, vf = scale * v + offset;
+      const Eigen::Vector2d xy((uf - cam.cx()) / cam.fx(), (vf - cam.cy()) / cam.fy());
       const Eigen::Vector2d d = cam.distortion().distort(xy);
-      const std::size_t i = static_cast<std::size_t>(v) * cam.width() + u;
+      const std::size_t i = static_cast<std::size_t>(v) * w + u;
       const float sx = static_cast<float>(cam.fx() * d.x() + cam.cx());
       const float sy = static_cast<float>(cam.fy() * d.y() + cam.cy());
       map->src_x[i] = sx;
@@ -69,7 +73,10 @@ PinholeCamera::PinholeCamera(double fx, double fy, double cx, double cy, int wid
   requireFinite(distortion.p1, "distortion p1");
   requireFinite(distortion.p2, "distortion p2");
   requireFinite(distortion.k3, "distortion k3");
-  if (hasDistortion()) map_ = buildMap(*this);
+  if (hasDistortion()) {
+    map_ = buildMap(*this, width, height, 1.0, 0.0);
+    if (width >= 2 && height >= 2) half_map_ = buildMap(*this, width / 2, height / 2, 2.0, 0.5);
+  }
 }
 
 Eigen::Matrix3d PinholeCamera::K() const {

@@ -14,7 +14,7 @@
 
 #if defined(__AVX2__)
 #include <immintrin.h>
-#define DENSEVO_AVX2_UNDISTORT 1
+#define DENSEVO_AVX2_PASSES 1
 #endif
 
 namespace densevo {
@@ -24,7 +24,7 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
 /// Below this many pixels a pass runs serially: waking the pool's workers costs tens of
 /// microseconds, about what such a pass takes on one core.
-constexpr std::size_t kMinParallelPixels = 32768;
+constexpr std::size_t kMinParallelPixels = 8192;
 
 /// Calls f(row_begin, row_end) over [0, rows): once serially, or on several ranges (four per
 /// thread, so a descheduled thread on a shared machine delays only a small part).
@@ -121,7 +121,7 @@ inline float undistortIntensityPixel(const ImageView<const float>& raw, const Un
   return raw(x, y);
 }
 
-#if DENSEVO_AVX2_UNDISTORT
+#if DENSEVO_AVX2_PASSES
 /// AVX2 versions of the two pixel functions above for 8 pixels at a time, with the same
 /// operations in the same order (no fused multiply-add), so that the results are
 /// bit-identical to the scalar ones. They start at column u and stop at a group of 8 with a
@@ -200,7 +200,7 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
     if (intensity) {
       float* dst = intensity->row(v);
       for (int u = 0; u < width; ++u) {
-#if DENSEVO_AVX2_UNDISTORT
+#if DENSEVO_AVX2_PASSES
         u = undistortIntensity8(raw, map, row, u, width, dst);
         if (u == width) break;
 #endif
@@ -214,7 +214,7 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
       const float* ay = map.ay.data() + row;
       std::size_t n = 0;
       for (int u = 0; u < width; ++u) {
-#if DENSEVO_AVX2_UNDISTORT
+#if DENSEVO_AVX2_PASSES
         if constexpr (std::is_same_v<Src, FloatDepthSource>) {
           u = undistortDepth8(src, base, ax, ay, u, width, dst, n);
           if (u == width) break;
@@ -348,6 +348,59 @@ std::size_t undistortFrame(const ImageView<const float>& raw_intensity, const De
   return valid.load();
 }
 
+std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const ImageView<const float>& raw_depth,
+                            const UndistortMap& half_map, Image<float>& intensity, Image<float>& depth,
+                            int threads) {
+  for (const ImageView<const float>* raw : {&raw_intensity, &raw_depth})
+    if (raw->stride != raw->width || raw->width / 2 != half_map.width || raw->height / 2 != half_map.height)
+      throw std::invalid_argument("undistortToHalf: expected packed raw images of twice the map's size");
+  const int w = half_map.width, h = half_map.height;
+  intensity.resize(w, h);
+  depth.resize(w, h);
+  const std::ptrdiff_t stride = raw_intensity.stride;
+  std::atomic<std::size_t> valid{0};
+  forRows(threads, h, pixelCount(raw_intensity.width, raw_intensity.height), [&](int v0, int v1) {
+    std::size_t n = 0;
+    for (int v = v0; v < v1; ++v) {
+      const std::size_t row = static_cast<std::size_t>(v) * w;
+      float* di = intensity.row(v);
+      float* dz = depth.row(v);
+      for (int u = 0; u < w; ++u) {
+        const std::int32_t b = half_map.base[row + u];
+        if (b < 0) {  // outside the raw image: its clamped border, and no depth
+          const float xmax = static_cast<float>(raw_intensity.width - 1) - 1e-3f;
+          const float ymax = static_cast<float>(raw_intensity.height - 1) - 1e-3f;
+          di[u] = interpolateBilinear(raw_intensity, std::clamp(half_map.src_x[row + u], 0.f, xmax),
+                                      std::clamp(half_map.src_y[row + u], 0.f, ymax));
+          dz[u] = kNaN;
+          continue;
+        }
+        const float ax = half_map.ax[row + u], ay = half_map.ay[row + u];
+        const float* p = raw_intensity.data + b;
+        const float top = p[0] + ax * (p[1] - p[0]);
+        const float bot = p[stride] + ax * (p[stride + 1] - p[stride]);
+        di[u] = top + ay * (bot - top);
+        const float* q = raw_depth.data + b;
+        const float s4[4] = {q[0], q[1], q[stride], q[stride + 1]};
+        float zmin = std::numeric_limits<float>::infinity();
+        for (float z : s4) zmin = z < zmin ? z : zmin;  // NaN compares false and is skipped
+        const float limit = 1.03f * zmin;
+        float sum = 0.f;
+        int k = 0;
+        for (float z : s4) {
+          const bool take = z <= limit;
+          sum += take ? z : 0.f;
+          k += take ? 1 : 0;
+        }
+        dz[u] = k > 0 ? sum / static_cast<float>(k) : kNaN;
+        n += k > 0 ? 1 : 0;
+      }
+    }
+    valid.fetch_add(n, std::memory_order_relaxed);
+  });
+  return valid.load();
+}
+
 Image<float> smoothBinomial(const ImageView<const float>& in, int threads) {
   const int w = in.width, h = in.height;
   Image<float> tmp(w, h), out(w, h);
@@ -388,6 +441,62 @@ Image<float> downsampleIntensity(const ImageView<const float>& in, int threads) 
   return out;
 }
 
+namespace {
+
+/// One output row of downsampleDepth from input rows r0, r1. Restrict pointers and selects
+/// only, so that the loop vectorises.
+void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
+  int x = 0;
+#if DENSEVO_AVX2_PASSES
+  // 8 outputs per step with the scalar code's operations in its order (bit-identical): the
+  // minimum as `s < zmin ? s : zmin` is exactly vminps(s, zmin), excluded samples add +0.
+  const __m256 inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+  const __m256 factor = _mm256_set1_ps(1.03f), nan = _mm256_set1_ps(kNaN);
+  auto split = [](const float* p, __m256& even, __m256& odd) {
+    const __m256 a = _mm256_loadu_ps(p), b = _mm256_loadu_ps(p + 8);
+    even = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0x88)), 0xD8));
+    odd = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0xDD)), 0xD8));
+  };
+  for (; x + 8 <= w; x += 8) {
+    __m256 s0, s1, s2, s3;
+    split(r0 + 2 * x, s0, s1);
+    split(r1 + 2 * x, s2, s3);
+    __m256 zmin = _mm256_min_ps(s0, inf);
+    zmin = _mm256_min_ps(s1, zmin);
+    zmin = _mm256_min_ps(s2, zmin);
+    zmin = _mm256_min_ps(s3, zmin);
+    const __m256 limit = _mm256_mul_ps(factor, zmin);
+    const __m256 t0 = _mm256_cmp_ps(s0, limit, _CMP_LE_OQ), t1 = _mm256_cmp_ps(s1, limit, _CMP_LE_OQ);
+    const __m256 t2 = _mm256_cmp_ps(s2, limit, _CMP_LE_OQ), t3 = _mm256_cmp_ps(s3, limit, _CMP_LE_OQ);
+    const __m256 sum = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_and_ps(t0, s0), _mm256_and_ps(t1, s1)),
+                                                   _mm256_and_ps(t2, s2)),
+                                     _mm256_and_ps(t3, s3));
+    // Each true mask is -1 as an integer.
+    const __m256i neg_n = _mm256_add_epi32(_mm256_add_epi32(_mm256_castps_si256(t0), _mm256_castps_si256(t1)),
+                                           _mm256_add_epi32(_mm256_castps_si256(t2), _mm256_castps_si256(t3)));
+    const __m256i n = _mm256_sub_epi32(_mm256_setzero_si256(), neg_n);
+    const __m256 any = _mm256_castsi256_ps(_mm256_cmpgt_epi32(n, _mm256_setzero_si256()));
+    _mm256_storeu_ps(dst + x, _mm256_blendv_ps(nan, _mm256_div_ps(sum, _mm256_cvtepi32_ps(n)), any));
+  }
+#endif
+  for (; x < w; ++x) {
+    const float s0 = r0[2 * x], s1 = r0[2 * x + 1], s2 = r1[2 * x], s3 = r1[2 * x + 1];
+    float zmin = std::numeric_limits<float>::infinity();
+    // NaN compares false and is skipped.
+    zmin = s0 < zmin ? s0 : zmin;
+    zmin = s1 < zmin ? s1 : zmin;
+    zmin = s2 < zmin ? s2 : zmin;
+    zmin = s3 < zmin ? s3 : zmin;
+    const float limit = 1.03f * zmin;
+    const bool t0 = s0 <= limit, t1 = s1 <= limit, t2 = s2 <= limit, t3 = s3 <= limit;
+    const float sum = (((t0 ? s0 : 0.f) + (t1 ? s1 : 0.f)) + (t2 ? s2 : 0.f)) + (t3 ? s3 : 0.f);
+    const int n = static_cast<int>(t0) + static_cast<int>(t1) + static_cast<int>(t2) + static_cast<int>(t3);
+    dst[x] = n > 0 ? sum / static_cast<float>(n) : kNaN;
+  }
+}
+
+}  // namespace
+
 Image<float> downsampleDepth(const ImageView<const float>& in, int threads) {
   const int w = in.width / 2, h = in.height / 2;
   Image<float> out(w, h);
@@ -395,21 +504,7 @@ Image<float> downsampleDepth(const ImageView<const float>& in, int threads) {
     for (int y = y0; y < y1; ++y) {
       const float* r0 = in.row(2 * y);
       const float* r1 = in.row(2 * y + 1);
-      float* dst = out.row(y);
-      for (int x = 0; x < w; ++x) {
-        const float s[4] = {r0[2 * x], r0[2 * x + 1], r1[2 * x], r1[2 * x + 1]};
-        float zmin = std::numeric_limits<float>::infinity();
-        for (float z : s) zmin = z < zmin ? z : zmin;  // NaN compares false and is skipped
-        float sum = 0.f;
-        int n = 0;
-        const float limit = 1.03f * zmin;
-        for (float z : s) {
-          const bool take = z <= limit;
-          sum += take ? z : 0.f;
-          n += take ? 1 : 0;
-        }
-        dst[x] = n > 0 ? sum / static_cast<float>(n) : kNaN;
-      }
+      downsampleDepthRow(r0, r1, out.row(y), w);
     }
   });
   return out;

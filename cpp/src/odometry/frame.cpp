@@ -11,7 +11,7 @@ namespace densevo {
 
 namespace {
 /// Below this many pixels reference selection runs serially (as the passes of pyramid.cpp).
-constexpr std::size_t kMinParallelPixels = 32768;
+constexpr std::size_t kMinParallelPixels = 8192;
 }  // namespace
 
 struct RgbdFrame::Level {
@@ -28,6 +28,8 @@ void FrameOptions::validate() const {
   if (!(max_depth > min_depth))
     throw std::invalid_argument("max_depth must be > min_depth, got " + std::to_string(max_depth));
   if (threads < 1 || threads > 256) throw std::invalid_argument("threads: expected 1..256, got " + std::to_string(threads));
+  if (finest_level < 0 || finest_level > 11)
+    throw std::invalid_argument("finest_level: expected 0..11, got " + std::to_string(finest_level));
 }
 
 RgbdFrame::RgbdFrame(const PinholeCamera& camera, const ColorInput& color, const DepthInput& depth,
@@ -49,10 +51,26 @@ RgbdFrame::RgbdFrame(const PinholeCamera& camera, const ColorInput& color, const
   if (!(depth.scale > 0) || !std::isfinite(depth.scale))
     throw std::invalid_argument("depth_scale must be finite and > 0, got " + std::to_string(depth.scale));
 
-  auto l0 = std::make_unique<Level>();
   const int threads = options_.threads;
+  if (options_.finest_level >= maxLevels())
+    throw std::invalid_argument("finest_level: a " + std::to_string(width()) + "x" + std::to_string(height()) +
+                                " frame has levels 0.." + std::to_string(maxLevels() - 1) + ", got " +
+                                std::to_string(options_.finest_level));
   Image<float> gray = intensityFromColor(color, threads);
   std::size_t valid = 0;
+  if (options_.finest_level >= 1 && camera.halfResolutionMap() != nullptr) {
+    // Never used at full resolution: resample level 1 from the raw images directly (a quarter
+    // of the lookups), level 0 stays empty.
+    if (options_.smooth) gray = smoothBinomial(gray.view(), threads);
+    const Image<float> z = depthFromInput(depth, options_.min_depth, options_.max_depth, threads);
+    auto l1 = std::make_unique<Level>();
+    valid = undistortToHalf(gray.view(), z.view(), *camera.halfResolutionMap(), l1->intensity, l1->depth, threads);
+    valid_depth_ratio_ = static_cast<float>(valid) / static_cast<float>(l1->depth.size());
+    levels_.push_back(nullptr);
+    levels_.push_back(std::move(l1));
+    return;
+  }
+  auto l0 = std::make_unique<Level>();
   if (const UndistortMap* map = camera.undistortMap()) {
     // One pass over the map for both images, depth read straight from the raw input.
     valid = undistortFrame(gray.view(), depth, *map, options_.min_depth, options_.max_depth, l0->intensity,
@@ -79,6 +97,9 @@ RgbdFrame::Level& RgbdFrame::level(int l) const {
   if (l < 0 || l >= maxLevels())
     throw std::invalid_argument("level " + std::to_string(l) + " outside [0, " + std::to_string(maxLevels() - 1) +
                                 "] for a " + std::to_string(width()) + "x" + std::to_string(height()) + " frame");
+  if (l < static_cast<int>(levels_.size()) && !levels_[static_cast<std::size_t>(l)])
+    throw std::invalid_argument("level " + std::to_string(l) + " is below this frame's finest_level " +
+                                std::to_string(options_.finest_level) + " and was not built");
   while (static_cast<int>(levels_.size()) <= l) {
     const Level& prev = *levels_.back();
     auto next = std::make_unique<Level>();

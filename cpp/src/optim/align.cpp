@@ -233,7 +233,7 @@ struct Aligner::Impl {
   /// would cost more than the pass).
   template <class F>
   void parallelChunks(F&& f) {
-    const bool small = ctx.ref == nullptr || ctx.ref->size() < 4096;
+    const bool small = ctx.ref == nullptr || ctx.ref->size() < 1024;
     parallelFor(small ? 1 : opt.threads, chunks, f);
   }
 
@@ -473,6 +473,7 @@ struct Aligner::Impl {
       const auto& cnt = counts(buf);
       const float inv = 1.f / s;
       const float scale = static_cast<float>(tw) * inv * inv;
+      const bool shifted = std::any_of(std::begin(pending), std::end(pending), [](float x) { return x != 0.f; });
       kernels::dispatch(wf, [&](auto kern) {
         // Chunks hold disjoint point ranges, so their writes never overlap.
         parallelChunks([&](int k) {
@@ -480,7 +481,8 @@ struct Aligner::Impl {
           for (std::size_t i = chunk_begin[k]; i < e; ++i) {
             const std::int32_t p = buf.point[i];
             float r = buf.r[i];
-            for (int a = 0; a < 6; ++a) r += buf.j[a][i] * pending[a];
+            if (shifted)
+              for (int a = 0; a < 6; ++a) r += buf.j[a][i] * pending[a];
             const float wr = kern.weight(r * inv) * scale * r;
             float* g = &score_field[6 * static_cast<std::size_t>(p)];
             for (int a = 0; a < 6; ++a) g[a] += wr * buf.j[a][i];

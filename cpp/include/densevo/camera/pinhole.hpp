@@ -56,6 +56,10 @@ class PinholeCamera {
   bool hasDistortion() const { return !distortion_.isZero(); }
   /// The map from undistorted to raw pixels; nullptr without distortion.
   const UndistortMap* undistortMap() const { return map_.get(); }
+  /// The map from the pixels of the undistorted half-resolution image (pyramid level 1, size
+  /// (width/2) x (height/2)) to the raw full-resolution image: the centre of level-1 pixel
+  /// (u, v) is the full-resolution point (2u + 1/2, 2v + 1/2). nullptr without distortion.
+  const UndistortMap* halfResolutionMap() const { return half_map_.get(); }
 
   Eigen::Matrix3d K() const;
   /// The same intrinsics without distortion (the camera of the undistorted images).
@@ -88,6 +92,7 @@ class PinholeCamera {
   int width_, height_;
   Distortion distortion_;
   std::shared_ptr<const UndistortMap> map_;
+  std::shared_ptr<const UndistortMap> half_map_;
 };
 
 }  // namespace densevo

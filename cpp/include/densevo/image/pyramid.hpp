@@ -68,6 +68,21 @@ std::size_t undistortFrame(const ImageView<const float>& raw_intensity, const De
                            const UndistortMap& map, float min_depth, float max_depth, Image<float>& intensity,
                            Image<float>& depth, int threads = 1);
 
+/// Pyramid level 1 straight from the raw full-resolution images, for frames that are never used
+/// at full resolution: `half_map` is PinholeCamera::halfResolutionMap(), whose samples are
+/// the centres of the level-1 pixels, each the centre of a 2x2 block of undistorted
+/// full-resolution pixels. Intensity: the bilinear sample of the raw intensity there (the mean
+/// of the four raw pixels around it when it falls between them, like the 2x2 mean of
+/// downsampleIntensity). Depth: of the four raw pixels around it, the mean of the valid ones
+/// within 3 % of the nearest (the rule of downsampleDepth), NaN when none is valid or the
+/// sample lies outside the raw image. raw_depth is depth in metres (depthFromInput). A quarter
+/// of the lookups of undistorting at full resolution and downsampling. Returns the number of
+/// valid depths. Throws std::invalid_argument unless both raw images are packed and twice the
+/// map's size (floor).
+std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const ImageView<const float>& raw_depth,
+                            const UndistortMap& half_map, Image<float>& intensity, Image<float>& depth,
+                            int threads = 1);
+
 /// Separable binomial [1 2 1]/4 smoothing (a Gaussian of sigma ~0.7 px), border pixels
 /// replicated. Pre-smoothing the intensity removes most of the sub-pixel bias of bilinear
 /// interpolation: a sampled-and-interpolated image is otherwise sharper at pixel centres than

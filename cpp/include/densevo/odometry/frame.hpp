@@ -22,6 +22,10 @@ struct FrameOptions {
   float max_depth = 10.0f;
   /// Binomial pre-smoothing of the full-resolution intensity (see smoothBinomial).
   bool smooth = false;
+  /// The finest pyramid level the frame will be used at (AlignOptions::finest_level). With a
+  /// distorted camera and finest_level >= 1, level 1 is resampled straight from the raw images
+  /// (undistortToHalf) and level 0 is never built: asking for it throws.
+  int finest_level = 0;
   /// Threads (calling thread included, 1..256) of the conversion, undistortion and the lazily
   /// built levels, gradients and reference points. Results do not depend on it, bit for bit.
   int threads = 1;
@@ -40,8 +44,12 @@ struct SelectionParams {
 /// Reference data of one pyramid level, structure of arrays: the back-projected point
 /// p_ref = Z K^-1 [u v 1]^T and the intensity of every selected pixel, in raster order.
 struct ReferencePoints {
-  std::vector<float> x, y, z, intensity;
-  std::vector<std::int32_t> u, v;  ///< pixel of each point (for diagnostics and correlation)
+  /// Arrays whose elements are not zero-filled on resize: selection sizes them exactly and then
+  /// writes every element.
+  template <class T>
+  using Array = std::vector<T, DefaultInitAllocator<T>>;
+  Array<float> x, y, z, intensity;
+  Array<std::int32_t> u, v;  ///< pixel of each point (for diagnostics and correlation)
   std::size_t size() const { return z.size(); }
 };
 
@@ -84,7 +92,7 @@ class RgbdFrame {
   /// and |grad I| >= min_gradient; with depth_term also every pixel of even (u, v) whose depth
   /// gradient is defined (geometric information only).
   const ReferencePoints& referencePoints(int level, const SelectionParams& params) const;
-  /// Fraction of pixels with valid depth at full resolution.
+  /// Fraction of pixels with valid depth at full resolution (at level 1 when level 0 is not built).
   float validDepthRatio() const { return valid_depth_ratio_; }
 
  private:
