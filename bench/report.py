@@ -41,6 +41,33 @@ processes on the shared cores inflate far less); ATE in mm.
 
 {targets}
 
+## What made the difference
+
+Profiled with callgrind (instruction counts, independent of the machine's load) and
+`perf record` / `perf annotate` on `bench_sequence` (C++, raw fr1/xyz frames); the numbers per
+step are in [performance.md](performance.md). In the order of their effect on the full-resolution
+time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
+
+* **SIMD where the compiler had silently refused it.** The robust weight and cost loop of the
+  normal equations and the Jacobian phase of the residual kernel ran scalar (`perf annotate`:
+  `vfmadd...ss`, `vdivss`); a branch-free fast logarithm and `__restrict` outputs made both
+  vectorise (alignment 23 -> 15.5 ms per frame in one step). AVX2 lookups: two texels of
+  (I, dI/du, dI/dv, 0) per 32-byte load, gathers in the undistortion and depth downsampling
+  (bit-identical to the scalar rules; undistortion 22 M -> 4.6 M instructions per frame).
+* **Early termination.** A step that would move no sampled point by 0.1 px is taken without
+  being evaluated: iterations per alignment 13.5 -> 7.0 on fr1/xyz at the same ATE.
+* **Pixel selection.** Points with |grad I| >= 0.025 at full resolution, the threshold halved per
+  level (noise halves with each 2x2 mean): 62 k points at 640x480 instead of ~104 k with 2/255,
+  and the coarse levels keep the weak gradients that widen the basin of convergence.
+* **Data layout.** Structure-of-arrays reference points and residuals in blocks of 128, per-chunk
+  residual segments instead of compaction, the trial cost fused into the evaluation, buffers
+  reused across alignments (no page faults), images and points never zero-filled.
+* **Threading.** Row-parallel frame preparation and 16 fixed chunks per alignment pass on an own
+  fork-join pool that callers keep per thread (bit-identical results for any thread count);
+  OpenMP's spinning barriers had made 2 threads 10x slower on the loaded machine.
+* **Half resolution.** With `finest_level=1` a distorted frame resamples level 1 straight from the
+  raw images (a quarter of the lookups) and never builds level 0.
+
 ## What is measured
 
 * **Tracking.** Every method aligns each frame with the previous one (frame to frame); the

@@ -110,7 +110,8 @@ namespace {
 struct Workspace {
   ResidualBuffer pbuf, dbuf;
   std::vector<float> scratch, gathered;
-  std::vector<float> score_field;         // covariance: per-point score, 6 per point
+  std::vector<float> score_field;         // covariance: per-point score, 8 per point (6 + padding)
+  std::vector<float> weighted;            // covariance: w_i r_i / sigma^2 per residual
   std::vector<std::int32_t> pixel_index;  // covariance: pixel -> point with a score
 };
 
@@ -166,6 +167,7 @@ struct Aligner::Impl {
   std::vector<float>& scratch = lease.get().scratch;
   std::vector<float>& gathered = lease.get().gathered;
   std::vector<float>& score_field = lease.get().score_field;
+  std::vector<float>& weighted = lease.get().weighted;
   std::vector<std::int32_t>& pixel_index = lease.get().pixel_index;
   LevelContext ctx;
   int level = -1;
@@ -468,25 +470,56 @@ struct Aligner::Impl {
     const std::size_t npix = static_cast<std::size_t>(w) * h;
     const std::size_t n = pts.size();
     pixel_index.assign(npix, -1);
-    score_field.assign(6 * n, 0.f);
+    // Scores padded to 8 floats per point: the window sums below are then one 8-wide
+    // multiply-add per neighbour. Only the depth term adds to a point's photometric score;
+    // without it every score read (a point with a pixel_index entry) is written first.
+    constexpr int kS = 8;
+    if (use_depth)
+      score_field.assign(kS * n, 0.f);
+    else
+      score_field.resize(kS * n);
+    weighted.resize(std::max(pbuf.r.size(), dbuf.r.size()));
+    bool first_term = true;
     auto scatter = [&](const ResidualBuffer& buf, float s, const RobustWeight& wf, double tw) {
       const auto& cnt = counts(buf);
       const float inv = 1.f / s;
       const float scale = static_cast<float>(tw) * inv * inv;
       const bool shifted = std::any_of(std::begin(pending), std::end(pending), [](float x) { return x != 0.f; });
+      const bool add = !first_term;
+      first_term = false;
       kernels::dispatch(wf, [&](auto kern) {
         // Chunks hold disjoint point ranges, so their writes never overlap.
         parallelChunks([&](int k) {
-          const std::size_t e = chunk_begin[k] + cnt[k];
-          for (std::size_t i = chunk_begin[k]; i < e; ++i) {
-            const std::int32_t p = buf.point[i];
-            float r = buf.r[i];
-            if (shifted)
-              for (int a = 0; a < 6; ++a) r += buf.j[a][i] * pending[a];
-            const float wr = kern.weight(r * inv) * scale * r;
-            float* g = &score_field[6 * static_cast<std::size_t>(p)];
-            for (int a = 0; a < 6; ++a) g[a] += wr * buf.j[a][i];
-            pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = p;
+          const std::size_t b = chunk_begin[k], e = b + cnt[k];
+          float* __restrict wr = weighted.data();
+          const float* __restrict r = buf.r.data();
+          if (shifted) {
+            for (std::size_t i = b; i < e; ++i) {
+              float ri = r[i];
+              for (int a = 0; a < 6; ++a) ri += buf.j[a][i] * pending[a];
+              wr[i] = kern.weight(ri * inv) * scale * ri;
+            }
+          } else {
+            for (std::size_t i = b; i < e; ++i) wr[i] = kern.weight(r[i] * inv) * scale * r[i];  // vectorises
+          }
+          const float* __restrict J[6] = {buf.j[0].data(), buf.j[1].data(), buf.j[2].data(),
+                                          buf.j[3].data(), buf.j[4].data(), buf.j[5].data()};
+          const std::int32_t* __restrict point = buf.point.data();
+          const std::int32_t* __restrict pu = pts.u.data();
+          const std::int32_t* __restrict pv = pts.v.data();
+          float* __restrict field = score_field.data();
+          std::int32_t* __restrict index = pixel_index.data();
+          for (std::size_t i = b; i < e; ++i) {
+            const std::int32_t p = point[i];
+            float* g = field + kS * static_cast<std::size_t>(p);
+            const float wi = wr[i];
+            if (add) {
+              for (int a = 0; a < 6; ++a) g[a] += wi * J[a][i];
+            } else {
+              for (int a = 0; a < 6; ++a) g[a] = wi * J[a][i];
+              g[6] = g[7] = 0.f;
+            }
+            index[static_cast<std::size_t>(pv[p]) * w + pu[p]] = p;
           }
         });
       });
@@ -523,8 +556,8 @@ struct Aligner::Impl {
         if (!has_score(p)) continue;
         if (seen++ % stride != 0) continue;
         const int u = pts.u[p], v = pts.v[p];
-        const float* gi = &score_field[6 * p];
-        float hs[6] = {0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+        const float* gi = &score_field[kS * p];
+        alignas(32) float hs[kS] = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
         for (int dv = -radius; dv <= radius; ++dv) {
           const int vv = v + dv;
           if (vv < 0 || vv >= h) continue;
@@ -536,8 +569,8 @@ struct Aligner::Impl {
             const std::int32_t q = row[uu];
             if (q < 0) continue;
             const float kk = kv * kw[du < 0 ? -du : du];
-            const float* gj = &score_field[6 * static_cast<std::size_t>(q)];
-            for (int a = 0; a < 6; ++a) hs[a] += kk * gj[a];
+            const float* gj = &score_field[kS * static_cast<std::size_t>(q)];
+            for (int a = 0; a < kS; ++a) hs[a] += kk * gj[a];
           }
         }
         for (int a = 0; a < 6; ++a)

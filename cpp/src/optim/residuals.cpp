@@ -140,6 +140,24 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
       idx[m] = l;
       m += valid[l];
     }
+    if (!kDepth && m == n) {
+      // Every point of the block projects inside (the common case): the photometric lookups
+      // cannot fail, so phase C reads the block's own arrays and nothing is copied.
+      for (int l = 0; l < n; ++l) {
+        alignas(16) float smp[4];
+        lookup4(img, U[l], V[l], smp);
+        S0[l] = smp[0];
+        SU[l] = smp[1] * fx;
+        SV[l] = smp[2] * fy;
+      }
+      jacobianPhase<kDepth>(n, Rm, X, Y, Z, PX, PY, PZ, I1, S0, SU, SV, out.r.data() + k_out,
+                            out.j[0].data() + k_out, out.j[1].data() + k_out, out.j[2].data() + k_out,
+                            out.j[3].data() + k_out, out.j[4].data() + k_out, out.j[5].data() + k_out);
+      std::int32_t* pt = out.point.data() + k_out;
+      for (int k = 0; k < n; ++k) pt[k] = static_cast<std::int32_t>(s) + k;
+      k_out += n;
+      continue;
+    }
     // B. lookups (gathers).
     int q = 0;
     for (int k = 0; k < m; ++k) {
