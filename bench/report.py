@@ -809,9 +809,9 @@ def _command(data: dict) -> str:
 
 
 def _default_multithread() -> tuple:
-    """The default of ``--multithread-methods`` (as in run_benchmarks.py, without importing it)."""
-    return tuple(m for m in peers.ALL_METHODS
-                 if peers.METHOD_INFO[m][0] == "densevo") + ("opencv_rgb",)
+    """The default of ``--multithread-methods`` (as in run_benchmarks.py, without importing it):
+    every method."""
+    return tuple(peers.ALL_METHODS)
 
 
 def write_plot(data: dict, path: Path) -> None:

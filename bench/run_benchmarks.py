@@ -51,11 +51,11 @@ import sequences  # noqa: E402
 
 DEFAULT_WORK = Path("/tmp/densevo-bench")
 
-#: Methods timed with more than one thread unless --multithread-methods says otherwise: the
-#: project's thread-scaling target concerns densevo, and OpenCV RGB is the peer its speed
-#: targets are stated against. Timing every peer again with two threads took a fifth of a full
-#: run (Open3D legacy alone 5 min) for numbers no target uses.
-DEFAULT_MULTITHREAD_METHODS: Tuple[str, ...] = tuple(
+#: Methods timed with more than one thread unless --multithread-methods says otherwise: every
+#: method (each row of the report gives its 1- and 2-thread times, the peers measured the same
+#: way as densevo). A shorter run can restrict this to the methods of the speed targets with
+#: `--multithread-methods` and the names below.
+TARGET_MULTITHREAD_METHODS: Tuple[str, ...] = tuple(
     m for m in peers.ALL_METHODS if peers.METHOD_INFO[m][0] == "densevo") + ("opencv_rgb",)
 
 #: Methods whose multi-thread jobs get a 1-thread job over the same frames, run alone just
@@ -676,9 +676,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="runs with more than one thread only time the first N frames of each "
                         "sequence (accuracy comes from the 1-thread runs); 0 = all frames")
     p.add_argument("--multithread-methods", nargs="+", default=None, metavar="METHOD",
-                   help="methods timed with more than one thread (default: the densevo methods "
-                        "and opencv_rgb, the peer of the project's speed targets; 'all' = every "
-                        "method of --methods)")
+                   help="methods timed with more than one thread (default and 'all': every "
+                        "method of --methods; 'targets': the densevo methods and opencv_rgb, "
+                        "the peer of the project's speed targets)")
     p.add_argument("--no-memory", action="store_true",
                    help="skip the memory run (densevo Odometry over a long ping-pong stream)")
     p.add_argument("--memory-frames", type=int, default=1000,
@@ -715,9 +715,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--frames must be at least 3")
     if any(t < 1 for t in args.threads):
         p.error("--threads must be positive")
-    if args.multithread_methods is None:
-        args.multithread_methods = list(DEFAULT_MULTITHREAD_METHODS)
-    elif args.multithread_methods == ["all"]:
+    if args.multithread_methods == ["targets"]:
+        args.multithread_methods = list(TARGET_MULTITHREAD_METHODS)
+    elif args.multithread_methods is None or args.multithread_methods == ["all"]:
         args.multithread_methods = list(peers.ALL_METHODS)
     else:
         unknown = [m for m in args.multithread_methods if m not in peers.ALL_METHODS]
