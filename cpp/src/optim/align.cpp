@@ -180,6 +180,9 @@ struct Aligner::Impl {
   /// threads, handed out dynamically: on a shared machine a thread that is descheduled holds
   /// up only its current chunk.
   static constexpr int kChunks = 16;
+  /// Depth residual scale (m) below which the depth term carries no information (far below
+  /// the millimetre noise of RGB-D depth): see linearizeCurrent.
+  static constexpr float kMinInformativeDepthSigma = 1e-4f;
   int chunks = kChunks;
 
   Impl(const RgbdFrame& r, const RgbdFrame& c, const AlignOptions& o)
@@ -409,7 +412,18 @@ struct Aligner::Impl {
     NormalEquations ne = accumulate(pbuf, sigma, opt.weight, 1.0);
     if (use_depth && dbuf.count >= 6) {
       depth_sigma = estimateSigma(dbuf, opt.depth_scale, depth_sigma);
-      ne += accumulate(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
+      if (depth_sigma < kMinInformativeDepthSigma) {
+        // Depth residuals (nearly) all exactly zero: the two depth maps are one measurement
+        // (a depth image associated with two colour images, as in TUM lists made by nearest
+        // timestamp). They say nothing about the motion, and their collapsed scale would weight
+        // them without bound: the geometric term is dropped for the rest of this alignment.
+        use_depth = false;
+        dbuf.count = 0;
+        std::fill(chunk_nd.begin(), chunk_nd.end(), 0);
+        std::fill(chunk_dcost.begin(), chunk_dcost.end(), 0.0);
+      } else {
+        ne += accumulate(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
+      }
     }
     return ne;
   }

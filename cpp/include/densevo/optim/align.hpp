@@ -68,7 +68,10 @@ struct AlignOptions {
   ScaleOptions scale = alignScaleDefaults();
   float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255) at level 0, halved per level
   // Geometric term.
-  double geometric_weight = 0.0;  ///< relative weight of the depth residual; 0 = photometric only
+  /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
+  /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry
+  /// the same depth image, which says nothing about the motion.
+  double geometric_weight = 0.0;
   RobustWeight depth_weight{WeightFunction::StudentT, 5.f};
   ScaleOptions depth_scale = alignScaleDefaults();
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
