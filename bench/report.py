@@ -544,6 +544,13 @@ def _mm(x: Optional[float]) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{1000.0 * x:.2f}"
 
 
+def _best_peer_text(r: dict) -> str:
+    """'ATE (peer)' of a Targets row, or 'none run'."""
+    if "best_peer" not in r:
+        return "none run"
+    return f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
+
+
 def _targets(data: dict) -> str:
     t = compute_targets(data)
     dv0, ref, lim0 = TARGET_L0
@@ -566,8 +573,7 @@ def _targets(data: dict) -> str:
         same = r.get("same_run", True)
         best_dv = (f"{peers.label(r['best_densevo'])} ({_mm(r['best_densevo_ate_m'])})"
                    if "best_densevo" in r else "-")
-        best_peer = (f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
-                     if "best_peer" in r else "none run")
+        best_peer = _best_peer_text(r)
         out.append(
             f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
             f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
@@ -591,8 +597,7 @@ def _targets(data: dict) -> str:
     l0_ate = {r["sequence"]: r.get("ate_m") for r in t["l0"]}
     for r in t["l1"]:
         same = r.get("same_run", True)
-        best_peer = (f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
-                     if "best_peer" in r else "none run")
+        best_peer = _best_peer_text(r)
         out.append(
             f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
             f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
