@@ -1,9 +1,14 @@
 /// @file thread_pool.hpp
 /// A small fork-join pool for the per-pixel passes of one alignment. Work is split into more
-/// chunks than threads and handed out through an atomic counter, and idle workers sleep on a
-/// condition variable after a short spin: on a shared machine a descheduled thread then delays
-/// only its current chunk, and waiting threads do not burn the time slices the others need
-/// (busy-waiting barriers made two threads ten times slower than one on a loaded machine).
+/// chunks than threads. Each thread owns a fixed contiguous share of the chunks and takes them
+/// first, in order; a thread that runs out takes the remaining chunks of the others. So in
+/// consecutive passes over the same chunks (residuals, then their scale, then the normal
+/// equations; or the rows of one image level, then of the next) chunk k is usually handled by
+/// the same core and its data is still in that core's cache, while on a shared machine a
+/// descheduled thread still delays only its current chunk. Idle workers sleep on a condition
+/// variable after a short spin, so that waiting threads do not burn the time slices the
+/// others need (busy-waiting barriers made two threads ten times slower than one on a loaded
+/// machine).
 #pragma once
 
 #include <algorithm>
@@ -20,8 +25,8 @@ namespace densevo {
 class ThreadPool {
  public:
   /// `threads` in total, the calling thread included (so threads - 1 workers).
-  explicit ThreadPool(int threads) {
-    for (int i = 1; i < threads; ++i) workers_.emplace_back([this] { workerLoop(); });
+  explicit ThreadPool(int threads) : shares_(static_cast<std::size_t>(std::max(threads, 1))) {
+    for (int i = 1; i < threads; ++i) workers_.emplace_back([this, i] { workerLoop(i); });
   }
   ~ThreadPool() {
     {
@@ -63,13 +68,16 @@ class ThreadPool {
     {
       std::lock_guard<std::mutex> lock(m_);
       job_ = job;
-      n_ = n;
-      next_.store(0, std::memory_order_relaxed);
+      const int parts = static_cast<int>(shares_.size());
+      for (int p = 0; p < parts; ++p) {
+        shares_[p].next.store(static_cast<int>(static_cast<long long>(n) * p / parts), std::memory_order_relaxed);
+        shares_[p].end = static_cast<int>(static_cast<long long>(n) * (p + 1) / parts);
+      }
       active_.store(static_cast<int>(workers_.size()), std::memory_order_relaxed);
       generation_.fetch_add(1, std::memory_order_release);
     }
     cv_work_.notify_all();
-    work(job, n);
+    work(job, 0);
     // The workers usually finish within microseconds of the caller: wait for them by polling
     // first, since a blocked caller pays a wake-up latency of tens of microseconds per pass.
     for (int i = 0; i < 20000 && active_.load(std::memory_order_acquire) != 0; ++i)
@@ -85,27 +93,39 @@ class ThreadPool {
     void (*fn)(void*, int) = nullptr;
   };
 
-  void work(const Job& job, int n) {
-    for (int k = next_.fetch_add(1, std::memory_order_relaxed); k < n; k = next_.fetch_add(1, std::memory_order_relaxed))
-      job.fn(job.ctx, k);
+  /// A thread's share of the chunks of the current pass, [first, end): `next` is the next
+  /// chunk not yet taken, by the owner or by another thread. On its own cache line.
+  struct alignas(64) Share {
+    std::atomic<int> next{0};
+    int end = 0;
+  };
+
+  /// Participant `self` (0 = the calling thread) takes the chunks of its own share, then those
+  /// left in the other shares. Every chunk is claimed once, by a fetch_add on its share.
+  void work(const Job& job, int self) {
+    const int parts = static_cast<int>(shares_.size());
+    for (int d = 0; d < parts; ++d) {
+      Share& sh = shares_[(self + d) % parts];
+      for (int k = sh.next.fetch_add(1, std::memory_order_relaxed); k < sh.end;
+           k = sh.next.fetch_add(1, std::memory_order_relaxed))
+        job.fn(job.ctx, k);
+    }
   }
 
-  void workerLoop() {
+  void workerLoop(int self) {
     std::uint64_t seen = 0;
     for (;;) {
       // Brief spin: passes follow each other within microseconds during an alignment.
       for (int i = 0; i < 4000 && generation_.load(std::memory_order_acquire) == seen; ++i) std::this_thread::yield();
       Job job;
-      int n;
       {
         std::unique_lock<std::mutex> lock(m_);
         cv_work_.wait(lock, [&] { return generation_.load(std::memory_order_acquire) != seen; });
         seen = generation_.load(std::memory_order_acquire);
         if (stop_) return;
         job = job_;
-        n = n_;
       }
-      if (job.fn) work(job, n);
+      if (job.fn) work(job, self);
       if (active_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
         // Under the mutex: the caller either has not checked the count yet or already waits.
         std::lock_guard<std::mutex> lock(m_);
@@ -118,10 +138,9 @@ class ThreadPool {
   std::mutex m_;
   std::condition_variable cv_work_, cv_done_;
   Job job_;
-  int n_ = 0;
+  std::vector<Share> shares_;  // one per participant, the calling thread first
   std::atomic<int> active_{0};
   bool stop_ = false;
-  std::atomic<int> next_{0};
   std::atomic<std::uint64_t> generation_{0};
 };
 

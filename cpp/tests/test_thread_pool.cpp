@@ -1,0 +1,69 @@
+// The fork-join pool: every chunk runs exactly once, whatever the number of threads and
+// chunks, and consecutive passes give each thread its own share of the chunks again.
+#include "densevo/optim/thread_pool.hpp"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <thread>
+#include <vector>
+
+using namespace densevo;
+
+TEST(ThreadPool, EveryChunkRunsExactlyOnce) {
+  for (int threads : {1, 2, 3, 4}) {
+    ThreadPool pool(threads);
+    for (int n : {0, 1, 2, 3, 5, 7, 16, 100}) {
+      for (int rep = 0; rep < 50; ++rep) {
+        std::vector<std::atomic<int>> calls(static_cast<std::size_t>(n));
+        auto f = [&](int k) {
+          ASSERT_GE(k, 0);
+          ASSERT_LT(k, n);
+          calls[static_cast<std::size_t>(k)].fetch_add(1);
+        };
+        pool.run(n, f);
+        for (int k = 0; k < n; ++k) ASSERT_EQ(calls[static_cast<std::size_t>(k)].load(), 1) << "threads " << threads << " n " << n << " chunk " << k;
+      }
+    }
+  }
+}
+
+TEST(ThreadPool, ParallelRangesCoverTheRangeOnce) {
+  for (int threads : {1, 2}) {
+    for (int count : {0, 1, 9, 480}) {
+      std::vector<std::atomic<int>> hits(static_cast<std::size_t>(count));
+      parallelRanges(threads, 8, count, [&](int b, int e) {
+        for (int i = b; i < e; ++i) hits[static_cast<std::size_t>(i)].fetch_add(1);
+      });
+      for (int i = 0; i < count; ++i) ASSERT_EQ(hits[static_cast<std::size_t>(i)].load(), 1);
+    }
+  }
+}
+
+TEST(ThreadPool, EachThreadTakesItsOwnShareFirst) {
+  // Chunk k's data stays in the cache of the core that wrote it when the next pass over the
+  // same chunks gives chunk k to the same thread: the calling thread owns the first half of
+  // the chunks and the worker the second, and each takes its own share first (in order), then
+  // what is left of the other's. Chunk 0 here holds the calling thread until a chunk has
+  // started on the worker, so the worker's first chunk is not decided by who came first: it
+  // must be the first of its own share, chunk 8. (With chunks handed out in arrival order,
+  // it would be chunk 1.)
+  ThreadPool pool(2);
+  constexpr int kChunks = 16;
+  const std::thread::id caller = std::this_thread::get_id();
+  for (int pass = 0; pass < 20; ++pass) {
+    std::atomic<int> worker_first{-1};
+    auto f = [&](int k) {
+      if (std::this_thread::get_id() != caller) {
+        int none = -1;
+        worker_first.compare_exchange_strong(none, k);
+      } else if (k == 0) {
+        const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+        while (worker_first.load() < 0 && std::chrono::steady_clock::now() < give_up) std::this_thread::yield();
+      }
+    };
+    pool.run(kChunks, f);
+    ASSERT_EQ(worker_first.load(), kChunks / 2) << "pass " << pass;
+  }
+}
