@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstring>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -483,15 +484,22 @@ struct Aligner::Impl {
     const int w = ctx.cur_intensity->width(), h = ctx.cur_intensity->height();
     const std::size_t npix = static_cast<std::size_t>(w) * h;
     const std::size_t n = pts.size();
-    pixel_index.assign(npix, -1);
+    // pixel_index is -1 everywhere between calls (the entries set here are reset at the end),
+    // so only a larger image than any before needs a fill of the whole image.
+    if (pixel_index.size() < npix) pixel_index.assign(npix, -1);
     // Scores padded to 8 floats per point: the window sums below are then one 8-wide
     // multiply-add per neighbour. Only the depth term adds to a point's photometric score;
     // without it every score read (a point with a pixel_index entry) is written first.
     constexpr int kS = 8;
-    if (use_depth)
-      score_field.assign(kS * n, 0.f);
-    else
+    if (use_depth) {
       score_field.resize(kS * n);
+      parallelChunks([&](int k) {
+        std::fill(score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_begin[k]),
+                  score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_end[k]), 0.f);
+      });
+    } else {
+      score_field.resize(kS * n);
+    }
     weighted.resize(std::max(pbuf.r.size(), dbuf.r.size()));
     bool first_term = true;
     auto scatter = [&](const ResidualBuffer& buf, float s, const RobustWeight& wf, double tw) {
@@ -562,16 +570,24 @@ struct Aligner::Impl {
     // Double accumulators: float sums of many products lost positive semi-definiteness.
     std::vector<std::array<double, 36>> Mk(chunks);
     std::vector<std::size_t> centres_k(chunks, 0);
+    // Eight lanes, the padded score: one multiply-add per neighbour (GCC/Clang vectors).
+    typedef float Lanes __attribute__((vector_size(kS * sizeof(float))));
     parallelChunks([&](int k) {
       std::array<double, 36>& Md = Mk[k];
       Md.fill(0.0);
-      std::size_t seen = seen_before[k];
+      // Centres are the valid points whose rank (in point order) is a multiple of stride:
+      // skip counts the valid points before the next one.
+      std::size_t skip = (stride - seen_before[k] % stride) % stride;
       for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) {
         if (!has_score(p)) continue;
-        if (seen++ % stride != 0) continue;
+        if (skip > 0) {
+          --skip;
+          continue;
+        }
+        skip = stride - 1;
         const int u = pts.u[p], v = pts.v[p];
         const float* gi = &score_field[kS * p];
-        alignas(32) float hs[kS] = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+        Lanes hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
         for (int dv = -radius; dv <= radius; ++dv) {
           const int vv = v + dv;
           if (vv < 0 || vv >= h) continue;
@@ -583,14 +599,20 @@ struct Aligner::Impl {
             const std::int32_t q = row[uu];
             if (q < 0) continue;
             const float kk = kv * kw[du < 0 ? -du : du];
-            const float* gj = &score_field[kS * static_cast<std::size_t>(q)];
-            for (int a = 0; a < kS; ++a) hs[a] += kk * gj[a];
+            Lanes gj;
+            std::memcpy(&gj, &score_field[kS * static_cast<std::size_t>(q)], sizeof(gj));
+            hs += kk * gj;
           }
         }
         for (int a = 0; a < 6; ++a)
           for (int c = 0; c < 6; ++c) Md[6 * a + c] += static_cast<double>(gi[a]) * static_cast<double>(hs[c]);
         ++centres_k[k];
       }
+    });
+    // Back to -1 everywhere for the next call.
+    parallelChunks([&](int k) {
+      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p)
+        pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = -1;
     });
     double Md[36] = {};
     std::size_t centres = 0;
