@@ -164,6 +164,11 @@ struct Aligner::Impl {
   std::vector<std::size_t> chunk_begin, chunk_end, chunk_np, chunk_nd;
   std::vector<double> chunk_cost, chunk_dcost;  // trial cost per chunk (fused into evaluate)
   std::vector<double> chunk_sum;                 // per-chunk partial sums of scalar passes
+  // The first pass of the Student-t scale iteration at the frozen scales, per chunk, fused
+  // into evaluate (the iteration of the next linearisation starts at those scales), and the
+  // 1/sigma it was formed with (0: none).
+  std::vector<double> chunk_tsum, chunk_dtsum;
+  float fused_inv = 0.f, fused_dinv = 0.f;
   std::vector<NormalEquations> parts;  // per-chunk partial sums of pass 2
   std::vector<float>& scratch = lease.get().scratch;
   std::vector<float>& gathered = lease.get().gathered;
@@ -205,6 +210,8 @@ struct Aligner::Impl {
     chunk_cost.assign(chunks, 0.0);
     chunk_dcost.assign(chunks, 0.0);
     chunk_sum.assign(chunks, 0.0);
+    chunk_tsum.assign(chunks, 0.0);
+    chunk_dtsum.assign(chunks, 0.0);
     parts.resize(chunks);
   }
 
@@ -254,14 +261,19 @@ struct Aligner::Impl {
     const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
     const Eigen::Vector3f t = T.translation().cast<float>();
     std::fill(std::begin(pending), std::end(pending), 0.f);
+    fused_inv = sigma > 0 ? firstScaleInv(sigma, opt.scale) : 0.f;
+    fused_dinv = depth_sigma > 0 ? firstScaleInv(depth_sigma, opt.depth_scale) : 0.f;
     parallelChunks([&](int k) {
       const std::size_t b = chunk_begin[k];
       chunk_np[k] = photo_term.evaluate(ctx, R, t, b, chunk_end[k], pbuf, b);
       if (sigma > 0) chunk_cost[k] = robustCost(pbuf, b, b + chunk_np[k], sigma, opt.weight, 1.0);
+      if (fused_inv > 0) chunk_tsum[k] = studentTScalePass(pbuf.r.data() + b, chunk_np[k], fused_inv, opt.scale.nu);
       if (use_depth) {
         chunk_nd[k] = depth_term.evaluate(ctx, R, t, b, chunk_end[k], dbuf, b);
         if (depth_sigma > 0)
           chunk_dcost[k] = robustCost(dbuf, b, b + chunk_nd[k], depth_sigma, opt.depth_weight, opt.geometric_weight);
+        if (fused_dinv > 0)
+          chunk_dtsum[k] = studentTScalePass(dbuf.r.data() + b, chunk_nd[k], fused_dinv, opt.depth_scale.nu);
       }
     });
     pbuf.count = 0;
@@ -270,6 +282,13 @@ struct Aligner::Impl {
       pbuf.count += chunk_np[k];
       if (use_depth) dbuf.count += chunk_nd[k];
     }
+  }
+
+  /// The 1/sigma of the first pass of iterateStudentTScale started at `sigma` (0 when the
+  /// estimator is not the t iteration).
+  static float firstScaleInv(float sigma, const ScaleOptions& so) {
+    if (so.type != ScaleEstimator::StudentT) return 0.f;
+    return static_cast<float>(1.0 / std::max(static_cast<double>(sigma), static_cast<double>(so.min_sigma)));
   }
 
   /// The residual values of all segments, contiguous (for the start of the scale iteration
@@ -293,12 +312,20 @@ struct Aligner::Impl {
                              ? static_cast<double>(initial)
                              : studentTScaleStart(gatherResiduals(buf), buf.count, scratch);
     const auto& cnt = counts(buf);
+    // The pass at the starting scale was formed by evaluate when it was given that scale.
+    float& fused = &buf == &pbuf ? fused_inv : fused_dinv;
+    const std::vector<double>& fused_sum = &buf == &pbuf ? chunk_tsum : chunk_dtsum;
     const float sigma = iterateStudentTScale(buf.count, start, so, [&](float inv_sigma) {
-      parallelChunks([&](int k) {
-        chunk_sum[k] = studentTScalePass(buf.r.data() + chunk_begin[k], cnt[k], inv_sigma, so.nu);
-      });
+      const bool reuse = fused > 0 && inv_sigma == fused;
+      fused = 0.f;
+      if (!reuse) {
+        parallelChunks([&](int k) {
+          chunk_sum[k] = studentTScalePass(buf.r.data() + chunk_begin[k], cnt[k], inv_sigma, so.nu);
+        });
+      }
+      const std::vector<double>& sums = reuse ? fused_sum : chunk_sum;
       double total = 0;
-      for (int k = 0; k < chunks; ++k) total += chunk_sum[k];
+      for (int k = 0; k < chunks; ++k) total += sums[k];
       return total;
     });
     return std::max(sigma, so.min_sigma);
