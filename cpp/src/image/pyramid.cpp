@@ -35,7 +35,7 @@ void forRows(int threads, int rows, std::size_t pixels, F&& f) {
     f(0, rows);
     return;
   }
-  parallelRanges(threads, 4 * threads, rows, f);
+  parallelRanges(threads, 8 * threads, rows, f);
 }
 
 std::size_t pixelCount(int w, int h) { return static_cast<std::size_t>(std::max(w, 0)) * static_cast<std::size_t>(std::max(h, 0)); }

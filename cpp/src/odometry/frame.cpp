@@ -196,7 +196,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
   const int rows = h - 2;
   threads = std::clamp(threads, 1, 256);
   const bool parallel = threads > 1 && I.size() >= kMinParallelPixels;
-  const int parts = parallel ? std::min(4 * threads, rows) : 1;
+  const int parts = parallel ? std::min(8 * threads, rows) : 1;
   const int run_threads = parallel ? threads : 1;
   auto rangeBegin = [&](int k) { return 1 + static_cast<int>(static_cast<long long>(rows) * k / parts); };
   std::unique_ptr<std::uint8_t[]> keep(new std::uint8_t[I.size()]);  // written before read

@@ -185,7 +185,7 @@ struct Aligner::Impl {
   /// fixed order, so results are bit-identical for any number of threads. More chunks than
   /// threads, handed out dynamically: on a shared machine a thread that is descheduled holds
   /// up only its current chunk.
-  static constexpr int kChunks = 16;
+  static constexpr int kChunks = 32;
   /// Depth residual scale (m) below which the depth term carries no information (far below
   /// the millimetre noise of RGB-D depth): see linearizeCurrent.
   static constexpr float kMinInformativeDepthSigma = 1e-4f;
