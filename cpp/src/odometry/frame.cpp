@@ -199,7 +199,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
   const int parts = parallel ? std::min(8 * threads, rows) : 1;
   const int run_threads = parallel ? threads : 1;
   auto rangeBegin = [&](int k) { return 1 + static_cast<int>(static_cast<long long>(rows) * k / parts); };
-  std::unique_ptr<std::uint8_t[]> keep(new std::uint8_t[I.size()]);  // written before read
+  std::vector<std::uint8_t, DefaultInitAllocator<std::uint8_t>> keep(I.size());  // written before read
   std::vector<std::size_t> count(static_cast<std::size_t>(parts), 0);
 
   parallelFor(run_threads, parts, [&](int k) {
@@ -214,7 +214,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
       const float* zr = Z.row(v);
       const float* zu = Z.row(v - 1);
       const float* zd = Z.row(v + 1);
-      std::uint8_t* mask = keep.get() + static_cast<std::ptrdiff_t>(v) * wl;
+      std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
       n += markRow(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
     }
     count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
@@ -239,7 +239,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
     for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
       const float* ir = I.row(v);
       const float* zr = Z.row(v);
-      const std::uint8_t* mask = keep.get() + static_cast<std::ptrdiff_t>(v) * w;
+      const std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * w;
       const float yv = (static_cast<float>(v) - cy) * ify;
       for (int u = 1; u < w - 1; ++u) {
         if (!mask[u]) continue;

@@ -6,6 +6,8 @@
 /// 0 <= u <= width-1 and 0 <= v <= height-1.
 #pragma once
 
+#include "densevo/image/buffer_cache.hpp"
+
 #include <Eigen/Core>
 
 #include <cmath>
@@ -46,11 +48,13 @@ struct ImageView {
   }
 };
 
-/// Allocator that default-initialises (leaves trivially constructible pixels uninitialised):
-/// every image is written completely right after it is made, so zero-filling megabytes per
-/// frame first would be wasted work.
+/// Allocator of pixel buffers: it default-initialises (leaves trivially constructible pixels
+/// uninitialised), since every image is written completely right after it is made and
+/// zero-filling megabytes per frame first would be wasted work, and it takes its memory from
+/// the buffer cache (buffer_cache.hpp), aligned to 64 bytes.
 template <class T>
-struct DefaultInitAllocator : Eigen::aligned_allocator<T> {
+struct DefaultInitAllocator {
+  using value_type = T;
   template <class U>
   struct rebind {
     using other = DefaultInitAllocator<U>;
@@ -58,6 +62,11 @@ struct DefaultInitAllocator : Eigen::aligned_allocator<T> {
   DefaultInitAllocator() = default;
   template <class U>
   DefaultInitAllocator(const DefaultInitAllocator<U>&) noexcept {}
+  T* allocate(std::size_t n) {
+    if (n > static_cast<std::size_t>(-1) / sizeof(T)) throw std::bad_alloc();
+    return static_cast<T*>(allocateBuffer(n * sizeof(T)));
+  }
+  void deallocate(T* p, std::size_t) noexcept { releaseBuffer(p); }
   template <class U>
   void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) {
     ::new (static_cast<void*>(p)) U;
@@ -66,6 +75,10 @@ struct DefaultInitAllocator : Eigen::aligned_allocator<T> {
   void construct(U* p, Args&&... args) {
     ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
   }
+  template <class U>
+  bool operator==(const DefaultInitAllocator<U>&) const noexcept { return true; }
+  template <class U>
+  bool operator!=(const DefaultInitAllocator<U>&) const noexcept { return false; }
 };
 
 /// Owning, move-only image with rows packed contiguously (stride == width), aligned for SIMD.
