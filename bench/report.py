@@ -340,20 +340,25 @@ def validate_rows(data: dict) -> tuple:
         kept.append(r)
     bases, base_problems = _validate_list(data, data.get("scaling_baselines") or [], seq_frames,
                                           True)
-    return dict(data, results=kept, scaling_baselines=bases), problems + base_problems
+    reps, rep_problems = _validate_list(data, data.get("scaling_repeats") or [], seq_frames, False)
+    return (dict(data, results=kept, scaling_baselines=bases, scaling_repeats=reps),
+            problems + base_problems + rep_problems)
 
 
 def _validate_list(data: dict, rows: List[dict], seq_frames: Dict[str, int],
                    baseline: bool) -> tuple:
-    """The 1-thread scaling baselines of :func:`validate_rows` (they time ``timing_frames``)."""
+    """The scaling pairs' extra rows of :func:`validate_rows`, 1-thread baselines or repeated
+    multi-thread runs (both time ``timing_frames``)."""
     kept, problems = [], []
     for r in rows:
         if r.get("sequence") not in seq_frames or r.get("status") != "ok":
             continue
         n_seq = seq_frames[r["sequence"]]
-        expected = _expected_frames(data, dict(r, threads=r.get("baseline_for_threads", 2)), n_seq)
+        threads = r.get("baseline_for_threads", 2) if baseline else r.get("threads", 2)
+        expected = _expected_frames(data, dict(r, threads=threads), n_seq)
         if r.get("frames") != expected or len(r.get("align_ms") or []) != expected - 1:
-            problems.append(f"1-thread baseline of {peers.label(r['method'])} on "
+            what = "1-thread baseline" if baseline else f"repeated {threads}-thread run"
+            problems.append(f"{what} of {peers.label(r['method'])} on "
                             f"`{r['sequence']}` (run {r.get('run', 0)}): {r.get('frames')} frames, "
                             f"{expected} expected; left out.")
             continue
@@ -453,14 +458,13 @@ def _thread_target(data: dict, method: str = "densevo_photo_l0", threads: int = 
             t_one = _per_frame(one)[:t_many.size]
             row["same_run"] = one.get("run", 0) == many.get("run", 0)
             row["frames_timed"] = int(many.get("frames", t_many.size + 1))
-            base = [b for b in data.get("scaling_baselines") or []
-                    if b.get("method") == method and b.get("sequence") == seq
-                    and b.get("baseline_for_threads") == threads and b.get("status") == "ok"
-                    and b.get("run", 0) == many.get("run", 0)]
-            t_base = _per_frame(base[-1])[:t_many.size] if base else np.zeros(0)
-            if t_many.size and t_base.size == t_many.size:
-                row["ms_alone"] = float(np.median(t_base))
-                row["speedup_alone"] = row["ms_alone"] / float(np.median(t_many))
+            pairs = _scaling_pairs(data, method, seq, threads, many)
+            if pairs:
+                # Median over the alternating pairs of (1 thread alone, multi-thread) jobs.
+                row["ms_alone"] = float(np.median([a for a, _ in pairs]))
+                row["ms_n_pairs"] = float(np.median([b for _, b in pairs]))
+                row["speedups_alone"] = [a / b for a, b in pairs]
+                row["speedup_alone"] = float(np.median(row["speedups_alone"]))
                 row["pass_alone"] = bool(row["speedup_alone"] >= TARGET_SPEEDUP)
             if t_many.size and t_one.size == t_many.size:
                 row["ms_1"] = float(np.median(t_one))
@@ -486,6 +490,32 @@ def _thread_target(data: dict, method: str = "densevo_photo_l0", threads: int = 
                                       "frames than the multi-thread run")
         out.append(row)
     return out
+
+
+def _scaling_pairs(data: dict, method: str, seq: str, threads: int, many: dict) -> List[tuple]:
+    """(median ms of the 1-thread job run alone, median ms of the multi-thread job) of every
+    repeat of the scaling pair of ``method`` on ``seq`` in the run of ``many`` (repeat 0's
+    multi-thread job is ``many`` itself), over the same frames."""
+    run = many.get("run", 0)
+    multi = {0: many}
+    for r in data.get("scaling_repeats") or []:
+        if (r.get("method") == method and r.get("sequence") == seq and r.get("threads") == threads
+                and r.get("status") == "ok" and r.get("run", 0) == run):
+            multi[int(r.get("repeat", 0))] = r
+    pairs = []
+    for b in data.get("scaling_baselines") or []:
+        if not (b.get("method") == method and b.get("sequence") == seq
+                and b.get("baseline_for_threads") == threads and b.get("status") == "ok"
+                and b.get("run", 0) == run):
+            continue
+        m = multi.get(int(b.get("repeat", 0)))
+        if m is None:
+            continue
+        t_m = _per_frame(m)
+        t_b = _per_frame(b)[:t_m.size]
+        if t_m.size and t_b.size == t_m.size:
+            pairs.append((float(np.median(t_b)), float(np.median(t_m))))
+    return pairs
 
 
 def _memory_target(data: dict) -> dict:
@@ -615,22 +645,27 @@ def _targets(data: dict) -> str:
                f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time). The 2-thread jobs time only "
                "the first frames of a sequence, so the 1-thread median here is over the same "
                "frames. *1 thr alone*: a 1-thread job over the same frames run alone just before "
-               "the 2-thread job, the like-for-like comparison (the verdict of the target). The "
+               "a 2-thread job, the like-for-like comparison (the verdict of the target); the "
+               "pair is run several times, alternating (`--scaling-repeats`), and *2 thr ms*, "
+               "*1 thr alone ms* and *speed-up* are medians over the pairs (*pairs*: each pair's "
+               "speed-up). The "
                "1-thread phase ran two jobs at a time (`--jobs`), so on a loaded machine the "
                "wall-time speed-up against it comes out too high; the CPU-based one divides the "
                "1-thread *CPU* time (what an idle core takes) by the 2-thread wall time, which "
                "errs the other way. "
                "*cores busy*: CPU time / wall time of the 2-thread job, below 2 when other "
                "processes held a core.\n")
-    out.append("| sequence | frames timed | 2 thr ms | 1 thr alone ms | speed-up "
+    out.append("| sequence | frames timed | 2 thr ms | 1 thr alone ms | speed-up | pairs "
                f"| >= {TARGET_SPEEDUP:g} | 1 thr ms (CPU) in the 1-thread phase "
                f"| speed-up wall / CPU-based | >= {TARGET_SPEEDUP:g} wall / CPU-based "
                "| cores busy |")
-    out.append("|---|---:|---:|---:|---:|---|---:|---:|---|---:|")
+    out.append("|---|---:|---:|---:|---:|---|---|---:|---:|---|---:|")
     for r in t["threads"]:
         same = r.get("same_run", True)
-        out.append(f"| `{r['sequence']}` | {r.get('frames_timed', '-')} | {_fmt(r.get('ms_n'), 1)} "
-                   f"| {_fmt(r.get('ms_alone'), 1)} | {_fmt(r.get('speedup_alone'), 2)} "
+        each = " / ".join(_fmt(x, 2) for x in r.get("speedups_alone") or []) or "-"
+        out.append(f"| `{r['sequence']}` | {r.get('frames_timed', '-')} "
+                   f"| {_fmt(r.get('ms_n_pairs', r.get('ms_n')), 1)} "
+                   f"| {_fmt(r.get('ms_alone'), 1)} | {_fmt(r.get('speedup_alone'), 2)} | {each} "
                    f"| {_verdict(r.get('pass_alone'))} "
                    f"| {_ms_pair(r.get('ms_1'), r.get('cpu_ms_1'))} "
                    f"| {_fmt(r.get('speedup'), 2)} / {_fmt(r.get('speedup_cpu'), 2)} "

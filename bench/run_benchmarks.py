@@ -13,7 +13,9 @@ against the ground truth (ATE RMSE, RPE over 1 s and per frame, ``densevo.eval``
 
 Multi-thread jobs (densevo and OpenCV RGB by default) time the first ``--timing-frames``
 frames, densevo_photo_l0's after a 1-thread job over the same frames run alone, for a
-like-for-like speed-up. A memory run (its own process) tracks a 1000-frame ping-pong stream
+like-for-like speed-up; that pair is run ``--scaling-repeats`` times, alternating, and the
+speed-up is the median over the pairs (a single pair of 30-frame jobs lasts about a second,
+less than the machine's load swings). A memory run (its own process) tracks a 1000-frame ping-pong stream
 with ``densevo.odometry.run_sequence`` and samples VmRSS every 50 frames.
 
 Results go to ``<work>/results.json``; the report (``docs/benchmarks.md``) and the plot
@@ -455,7 +457,8 @@ def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) 
                               "self_check": aborted[spec["method"]]}
                 continue
             tag = (f"{spec['method']}__{spec['sequence']['name']}__t{spec['threads']}"
-                   + ("__alone" if spec.get("baseline") else ""))
+                   + ("__alone" if spec.get("baseline") else "")
+                   + (f"__r{spec['repeat']}" if spec.get("repeat") else ""))
             spec["output"] = str(jobs_dir / f"{tag}.json")
             spec_path = jobs_dir / f"{tag}.spec.json"
             spec_path.write_text(json.dumps(spec))
@@ -640,12 +643,11 @@ def _merge(old: dict, new: dict, run_info: dict) -> dict:
     merged["sequences"] = old["sequences"] + [s for s in new["sequences"] if s["name"] not in names]
     merged["skipped_methods"] = {**old.get("skipped_methods", {}), **new["skipped_methods"]}
     merged["cli"] = dict(old.get("cli") or {})
-    new_base = {(r["method"], r["sequence"], r.get("baseline_for_threads"))
-                for r in new.get("scaling_baselines", [])}
-    merged["scaling_baselines"] = [
-        dict(r, run=r.get("run", 0)) for r in old.get("scaling_baselines", [])
-        if (r["method"], r["sequence"], r.get("baseline_for_threads")) not in new_base
-    ] + list(new.get("scaling_baselines", []))
+    for name in ("scaling_baselines", "scaling_repeats"):
+        # A sequence's pairs are replaced as a whole: a new run's pairs do not mix with old ones.
+        new_keys = {(r["method"], r["sequence"]) for r in new.get(name, [])}
+        merged[name] = [dict(r, run=r.get("run", 0)) for r in old.get(name, [])
+                        if (r["method"], r["sequence"]) not in new_keys] + list(new.get(name, []))
     if new.get("memory") is not None:
         merged["memory"] = new["memory"]
     elif old.get("memory") is not None:
@@ -675,6 +677,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timing-frames", type=int, default=30,
                    help="runs with more than one thread only time the first N frames of each "
                         "sequence (accuracy comes from the 1-thread runs); 0 = all frames")
+    p.add_argument("--scaling-repeats", type=int, default=3,
+                   help="times the 1-thread-alone / multi-thread pair of the scaling target is "
+                        "run (alternating); its speed-up is the median over the pairs")
     p.add_argument("--multithread-methods", nargs="+", default=None, metavar="METHOD",
                    help="methods timed with more than one thread (default and 'all': every "
                         "method of --methods; 'targets': the densevo methods and opencv_rgb, "
@@ -787,6 +792,7 @@ def main(argv=None) -> int:
 
     all_results: List[dict] = []
     baselines: List[dict] = []
+    repeats: List[dict] = []  # multi-thread runs of the scaling pairs after the first
     memory: Optional[dict] = None
     phase_seconds: Dict[str, float] = {}
 
@@ -819,8 +825,11 @@ def main(argv=None) -> int:
                 if threads > 1 and m in SCALING_BASELINE_METHODS:
                     # The same frames with 1 thread, alone and just before: the 1-thread phase
                     # ran two jobs at a time, so its wall times are not comparable with a job
-                    # that had the machine to itself.
-                    specs.append(dict(spec, threads=1, baseline=True))
+                    # that had the machine to itself. The pair is repeated, alternating.
+                    for r in range(max(1, args.scaling_repeats)):
+                        specs.append(dict(spec, threads=1, baseline=True, repeat=r))
+                        specs.append(dict(spec, repeat=r) if r else spec)
+                    continue
                 specs.append(spec)
         parallel = max(1, args.jobs) if threads == 1 else 1
         if parallel > 1:
@@ -831,7 +840,11 @@ def main(argv=None) -> int:
         for spec, res in zip(specs, run_jobs(specs, work, parallel, args.timeout, log)):
             if spec.get("baseline"):
                 res["baseline_for_threads"] = threads
+                res["repeat"] = spec.get("repeat", 0)
                 baselines.append(res)
+            elif spec.get("repeat"):
+                res["repeat"] = spec["repeat"]
+                repeats.append(res)
             else:
                 all_results.append(res)
         phase_seconds[f"threads_{threads}"] = time.perf_counter() - t0
@@ -846,10 +859,10 @@ def main(argv=None) -> int:
     gts = {s.name: io.read_trajectory(Path(s.folder) / "groundtruth.txt") for s in seqs}
     traj_dir = work / "trajectories"
     traj_dir.mkdir(exist_ok=True)
-    for res in all_results + baselines:
+    for res in all_results + baselines + repeats:
         if res.get("status") == "ok":
             res["metrics"] = _metrics(res, gts[res["sequence"]])
-            if res.get("baseline_for_threads"):
+            if res.get("baseline_for_threads") or res.get("repeat"):
                 res.pop("poses", None)
                 res.pop("align_status", None)
                 continue
@@ -877,6 +890,7 @@ def main(argv=None) -> int:
         "skipped_methods": skipped,
         "results": all_results,
         "scaling_baselines": baselines,
+        "scaling_repeats": repeats,
         "cli": {},
         "memory": memory,
         "seconds_preparing_sequences": t_prepared - t_begin,
@@ -893,7 +907,7 @@ def main(argv=None) -> int:
         data = _merge(json.loads(results_path.read_text()), data, run_info)
     else:
         data["runs"] = [run_info]
-    for res in all_results + baselines:
+    for res in all_results + baselines + repeats:
         res["run"] = len(data["runs"]) - 1
     if memory is not None:
         memory["run"] = len(data["runs"]) - 1

@@ -139,3 +139,29 @@ def test_markdown_section(report, tmp_path):
     assert "| `A` | 30.0 (15.0) | 90.0 (45.0) | 0.333 | 0.333 | pass / pass |" in text
     assert "1.83" in text and "2.17" in text
     assert "After 100 frames **80.0 MB**, after 200 **82.0 MB**" in text
+
+
+def test_repeated_scaling_pairs_give_the_median_speedup(report):
+    data = results_dict()
+    # Repeats 1 and 2 of the pair on A: alone 10/12 ms (median 11) vs 2-thread 5/5 (5), and
+    # alone 16/16 vs 2-thread 10/10. Pair speed-ups 13/6, 11/5, 16/10 -> median 13/6.
+    data["scaling_baselines"] += [
+        row("densevo_photo_l0", "A", 1, [1, 1, 1], [9, 11], baseline_for_threads=2, repeat=1),
+        row("densevo_photo_l0", "A", 1, [1, 1, 1], [15, 15], baseline_for_threads=2, repeat=2)]
+    data["scaling_repeats"] = [
+        row("densevo_photo_l0", "A", 2, [1, 1, 1], [4, 4], repeat=1),
+        row("densevo_photo_l0", "A", 2, [1, 1, 1], [9, 9], repeat=2),
+        # A repeat without its baseline does not count.
+        row("densevo_photo_l0", "A", 2, [1, 1, 1], [1, 1], repeat=3)]
+    clean, problems = report.validate_rows(data)
+    assert problems == []
+    a = report.compute_targets(clean)["threads"][0]
+    assert sorted(a["speedups_alone"]) == pytest.approx(sorted([13.0 / 6.0, 11.0 / 5.0, 1.6]))
+    assert a["speedup_alone"] == pytest.approx(13.0 / 6.0) and a["pass_alone"]
+    assert a["ms_alone"] == pytest.approx(13.0) and a["ms_n_pairs"] == pytest.approx(6.0)
+    assert "2.17 / 2.20 / 1.60" in report._targets(clean)
+    # A repeated run over the wrong number of frames is left out, with a message.
+    data["scaling_repeats"][0] = row("densevo_photo_l0", "A", 2, [1, 1], [4], repeat=1)
+    clean, problems = report.validate_rows(data)
+    assert len(problems) == 1 and "repeated 2-thread run" in problems[0]
+    assert len(report.compute_targets(clean)["threads"][0]["speedups_alone"]) == 2

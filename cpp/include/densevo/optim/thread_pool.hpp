@@ -5,14 +5,16 @@
 /// consecutive passes over the same chunks (residuals, then their scale, then the normal
 /// equations; or the rows of one image level, then of the next) chunk k is usually handled by
 /// the same core and its data is still in that core's cache, while on a shared machine a
-/// descheduled thread still delays only its current chunk. Idle workers sleep on a condition
-/// variable after a short spin, so that waiting threads do not burn the time slices the
-/// others need (busy-waiting barriers made two threads ten times slower than one on a loaded
-/// machine).
+/// descheduled thread still delays only its current chunk. Idle workers spin, yielding the
+/// core at every turn so that they do not take the time slices other threads need
+/// (busy-waiting barriers made two threads ten times slower than one on a loaded machine),
+/// and sleep on a condition variable when no work has come for spinMicroseconds().
 #pragma once
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <cstdlib>
 #include <condition_variable>
 #include <cstdint>
 #include <memory>
@@ -25,7 +27,8 @@ namespace densevo {
 class ThreadPool {
  public:
   /// `threads` in total, the calling thread included (so threads - 1 workers).
-  explicit ThreadPool(int threads) : shares_(static_cast<std::size_t>(std::max(threads, 1))) {
+  explicit ThreadPool(int threads)
+      : shares_(static_cast<std::size_t>(std::max(threads, 1))), spin_us_(spinMicroseconds()) {
     for (int i = 1; i < threads; ++i) workers_.emplace_back([this, i] { workerLoop(i); });
   }
   ~ThreadPool() {
@@ -41,6 +44,20 @@ class ThreadPool {
   ThreadPool& operator=(const ThreadPool&) = delete;
 
   int threads() const { return static_cast<int>(workers_.size()) + 1; }
+
+  /// How long an idle worker spins before it sleeps, in microseconds: the environment variable
+  /// DENSEVO_SPIN_US when set (0 = sleep at once, which makes every pass pay the wake-up), else
+  /// 2000, longer than the serial stretches of a frame's preparation and alignment. (OpenMP
+  /// runtimes do the same: OMP_WAIT_POLICY, GOMP_SPINCOUNT, KMP_BLOCKTIME.)
+  static long spinMicroseconds() {
+    const char* env = std::getenv("DENSEVO_SPIN_US");
+    if (env && *env) {
+      char* end = nullptr;
+      const long v = std::strtol(env, &end, 10);
+      if (end != env && v >= 0) return std::min(v, 10'000'000L);
+    }
+    return 2000;
+  }
 
   /// The calling thread's own pool of `threads` threads, created on first use and kept for the
   /// life of the thread (recreated when another size is asked for): frame preparation and
@@ -115,8 +132,17 @@ class ThreadPool {
   void workerLoop(int self) {
     std::uint64_t seen = 0;
     for (;;) {
-      // Brief spin: passes follow each other within microseconds during an alignment.
-      for (int i = 0; i < 4000 && generation_.load(std::memory_order_acquire) == seen; ++i) std::this_thread::yield();
+      // Spin (yielding the core to any other runnable thread) before sleeping: passes follow
+      // each other within microseconds during an alignment, while waking a sleeping thread
+      // takes 0.1-0.5 ms on a virtual machine (its idle CPU has been halted). See
+      // spinMicroseconds().
+      if (generation_.load(std::memory_order_acquire) == seen) {
+        const auto until = std::chrono::steady_clock::now() + std::chrono::microseconds(spin_us_);
+        for (int i = 0; generation_.load(std::memory_order_acquire) == seen; ++i) {
+          std::this_thread::yield();
+          if ((i & 63) == 63 && std::chrono::steady_clock::now() >= until) break;
+        }
+      }
       Job job;
       {
         std::unique_lock<std::mutex> lock(m_);
@@ -142,6 +168,7 @@ class ThreadPool {
   std::atomic<int> active_{0};
   bool stop_ = false;
   std::atomic<std::uint64_t> generation_{0};
+  long spin_us_;
 };
 
 /// Calls f(k) for k in [0, n): serially when threads <= 1 or n <= 1, otherwise on the calling
