@@ -165,6 +165,17 @@ TEST(Failures, BadOptionsAndMismatchedFramesThrow) {
   AlignOptions o4;
   o4.threads = 0;
   EXPECT_THROW(o4.validate(), std::invalid_argument);
+  // No iterations on a coarse level skip it; none on the finest level used would return the
+  // initial guess as an estimate.
+  AlignOptions o5;
+  o5.max_iterations_per_level = {5, 0, 0};
+  EXPECT_NO_THROW(o5.validate());
+  o5.finest_level = 1;
+  EXPECT_THROW(o5.validate(), std::invalid_argument);
+  o5.max_iterations_per_level = {0, 3};
+  EXPECT_NO_THROW(o5.validate());
+  o5.finest_level = 0;
+  EXPECT_THROW(o5.validate(), std::invalid_argument);
 }
 
 TEST(Solver, LinearizeGradientIsTheCostDerivative) {

@@ -491,6 +491,76 @@ TEST(Pyramid, DepthDownsamplingFollowsItsRuleEverywhere) {
 
 // A frame that is never used at full resolution builds level 1 straight from the raw images;
 // it must agree with the level 1 of the full-resolution path up to resampling differences.
+TEST(Frame, HalfResolutionFrameWithoutDistortionIsTheFullPathsLevel1BitForBit) {
+  // Nothing to undistort: level 1 comes from the input in one pass, with exactly the values of
+  // converting level 0 and downsampling it (odd sizes included); level 0 is never built.
+  for (int odd = 0; odd < 2; ++odd) {
+    RawFrame raw;
+    ColorInput ci = raw.color();
+    DepthInput di = raw.depthInput();
+    ci.width = di.width = raw.w - odd;
+    ci.height = di.height = raw.h - odd;
+    const PinholeCamera cam = test::testCamera(ci.width, ci.height);
+    ASSERT_FALSE(cam.hasDistortion());
+    for (int threads : {1, 2}) {
+      FrameOptions full_opt, half_opt;
+      full_opt.threads = half_opt.threads = threads;
+      half_opt.finest_level = 1;
+      const RgbdFrame full(cam, ci, di, full_opt);
+      const RgbdFrame half(cam, ci, di, half_opt);
+      EXPECT_THROW(half.intensity(0), std::invalid_argument);
+      for (int l = 1; l <= 3; ++l) {
+        const Image<float>&Ia = full.intensity(l), &Ib = half.intensity(l);
+        const Image<float>&Za = full.depth(l), &Zb = half.depth(l);
+        ASSERT_EQ(Ib.width(), Ia.width());
+        ASSERT_EQ(Ib.height(), Ia.height());
+        EXPECT_EQ(std::memcmp(Ia.data(), Ib.data(), Ia.size() * sizeof(float)), 0) << "level " << l;
+        EXPECT_EQ(std::memcmp(Za.data(), Zb.data(), Za.size() * sizeof(float)), 0) << "level " << l;
+      }
+      std::size_t valid = 0;
+      for (std::size_t i = 0; i < full.depth(1).size(); ++i) valid += std::isnan(full.depth(1).data()[i]) ? 0 : 1;
+      EXPECT_FLOAT_EQ(half.validDepthRatio(), static_cast<float>(valid) / static_cast<float>(full.depth(1).size()));
+    }
+  }
+  // Float input with a non-finite value: the same error as the full path.
+  const int w = 64, h = 48;
+  std::vector<float> gray(static_cast<std::size_t>(w * h), 0.5f);
+  std::vector<float> z(static_cast<std::size_t>(w * h), 2.f);
+  gray[static_cast<std::size_t>(30 * w + 17)] = std::numeric_limits<float>::infinity();
+  ColorInput ci;
+  ci.data = reinterpret_cast<const std::uint8_t*>(gray.data());
+  ci.width = w;
+  ci.height = h;
+  ci.channels = 1;
+  ci.type = ColorInput::Type::Float32;
+  ci.row_stride = static_cast<std::ptrdiff_t>(w * sizeof(float));
+  ci.pixel_stride = sizeof(float);
+  DepthInput di;
+  di.data = z.data();
+  di.width = w;
+  di.height = h;
+  di.type = DepthInput::Type::Float32;
+  di.row_stride = static_cast<std::ptrdiff_t>(w * sizeof(float));
+  di.pixel_stride = sizeof(float);
+  di.scale = 1.0;
+  const PinholeCamera cam = test::testCamera(w, h);
+  FrameOptions half_opt;
+  half_opt.finest_level = 1;
+  std::string full_error, half_error;
+  try {
+    RgbdFrame(cam, ci, di, FrameOptions{});
+  } catch (const std::invalid_argument& e) {
+    full_error = e.what();
+  }
+  try {
+    RgbdFrame(cam, ci, di, half_opt);
+  } catch (const std::invalid_argument& e) {
+    half_error = e.what();
+  }
+  EXPECT_FALSE(full_error.empty());
+  EXPECT_EQ(half_error, full_error);
+}
+
 TEST(Frame, HalfResolutionFrameMatchesTheFullPathAtLevel1) {
   const RawFrame raw;
   const PinholeCamera cam = distortedCamera(raw.w, raw.h);

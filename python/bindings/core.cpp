@@ -261,9 +261,9 @@ NB_MODULE(_core, m) {
   // ---------------------------------------------------------------- Frame
   nb::class_<RgbdFrame>(m, "RgbdFrame",
                         "An RGB-D frame, undistorted once; its pyramid, gradients and reference points are built "
-                        "on first use and kept; `threads` prepare it (results do not depend on it). With lens distortion "
-                        "and `finest_level` >= 1 (the alignment's), level 1 is resampled straight from the raw "
-                        "images and level 0 is never built.")
+                        "on first use and kept; `threads` prepare it (results do not depend on it). With `finest_level` "
+                        ">= 1 (the alignment's), level 1 is made straight from the input images (resampled through "
+                        "the undistortion with lens distortion, 2x2 means without) and level 0 is never built.")
       .def("__init__",
            [](RgbdFrame* self, nb::handle image, nb::handle depth, const PinholeCamera& camera, double depth_scale,
               float min_depth, float max_depth, bool smooth, int threads, int finest_level) {

@@ -133,6 +133,7 @@ def test_bad_arguments_raise_value_error_naming_them():
         (lambda: densevo.AlignOptions(solver="newton"), "solver"),
         (lambda: densevo.AlignOptions(prior_information=[1, 2, 3]), "prior_information"),
         (lambda: densevo.AlignOptions(nonsense=1), "nonsense"),
+        (lambda: densevo.AlignOptions(max_iterations_per_level=[0, 5]), "max_iterations_per_level[0]"),
         (lambda: densevo.se3_exp([1, 2, 3]), "xi"),
         (lambda: densevo.se3_log(np.eye(3)), "T"),
     ]

@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 #include <type_traits>
+#include <vector>
 
 #if defined(__AVX2__)
 #include <immintrin.h>
@@ -238,69 +239,131 @@ void checkPackedOfMapSize(const ImageView<const float>& raw, const UndistortMap&
 
 }  // namespace
 
+namespace {
+
+/// Row y of intensityFromColor into dst; for float32 input, the first non-finite x, else -1.
+int intensityRow(const ColorInput& in, int y, float* __restrict dst) {
+  constexpr float kR = 0.299f / 255.f, kG = 0.587f / 255.f, kB = 0.114f / 255.f;
+  const std::uint8_t* src = in.data + y * in.row_stride;
+  if (in.type == ColorInput::Type::Float32) {
+    for (int x = 0; x < in.width; ++x) {
+      std::memcpy(&dst[x], src + x * in.pixel_stride, sizeof(float));
+      if (!std::isfinite(dst[x])) return x;
+    }
+  } else if (in.channels == 1) {
+    for (int x = 0; x < in.width; ++x) dst[x] = static_cast<float>(src[x * in.pixel_stride]) * (1.f / 255.f);
+  } else if (in.pixel_stride == 3 && in.channel_stride == 1) {
+    for (int x = 0; x < in.width; ++x) dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
+  } else {
+    const std::ptrdiff_t cs = in.channel_stride;
+    for (int x = 0; x < in.width; ++x) {
+      const std::uint8_t* q = src + x * in.pixel_stride;
+      dst[x] = kR * q[0] + kG * q[cs] + kB * q[2 * cs];
+    }
+  }
+  return -1;
+}
+
+/// Row y of depthFromInput into dst.
+void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, float* __restrict dst) {
+  const std::uint8_t* src = static_cast<const std::uint8_t*>(in.data) + y * in.row_stride;
+  const float inv_scale = static_cast<float>(1.0 / in.scale);
+  for (int x = 0; x < in.width; ++x) {
+    float z;
+    if (in.type == DepthInput::Type::UInt16) {
+      std::uint16_t raw;
+      std::memcpy(&raw, src + x * in.pixel_stride, sizeof(raw));
+      z = static_cast<float>(raw) * inv_scale;
+      if (raw == 0) z = kNaN;
+    } else {
+      std::memcpy(&z, src + x * in.pixel_stride, sizeof(z));
+    }
+    // Written so that NaN fails the test and becomes missing.
+    dst[x] = (z >= min_depth && z <= max_depth) ? z : kNaN;
+  }
+}
+
+[[noreturn]] void nonFiniteIntensity(long long i, int width, float value) {
+  const int x = static_cast<int>(i % width), y = static_cast<int>(i / width);
+  throw std::invalid_argument("image: float32 intensities must be finite, got " + std::to_string(value) + " at (" +
+                              std::to_string(x) + ", " + std::to_string(y) + ")");
+}
+
+void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w);
+
+}  // namespace
+
 Image<float> intensityFromColor(const ColorInput& in, int threads) {
   Image<float> out(in.width, in.height);
-  constexpr float kR = 0.299f / 255.f, kG = 0.587f / 255.f, kB = 0.114f / 255.f;
   FirstFailure bad;
   forRows(threads, in.height, pixelCount(in.width, in.height), [&](int y0, int y1) {
     for (int y = y0; y < y1; ++y) {
-      const std::uint8_t* src = in.data + y * in.row_stride;
-      float* dst = out.row(y);
-      if (in.type == ColorInput::Type::Float32) {
-        for (int x = 0; x < in.width; ++x) {
-          std::memcpy(&dst[x], src + x * in.pixel_stride, sizeof(float));
-          if (!std::isfinite(dst[x])) {
-            bad.record(static_cast<long long>(y) * in.width + x);
-            return;
-          }
-        }
-      } else if (in.channels == 1) {
-        for (int x = 0; x < in.width; ++x) dst[x] = static_cast<float>(src[x * in.pixel_stride]) * (1.f / 255.f);
-      } else if (in.pixel_stride == 3 && in.channel_stride == 1) {
-        for (int x = 0; x < in.width; ++x)
-          dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
-      } else {
-        const std::ptrdiff_t cs = in.channel_stride;
-        for (int x = 0; x < in.width; ++x) {
-          const std::uint8_t* p = src + x * in.pixel_stride;
-          dst[x] = kR * p[0] + kG * p[cs] + kB * p[2 * cs];
-        }
+      const int x = intensityRow(in, y, out.row(y));
+      if (x >= 0) {
+        bad.record(static_cast<long long>(y) * in.width + x);
+        return;
       }
     }
   });
   if (bad.any()) {
     const long long i = bad.index.load();
-    const int x = static_cast<int>(i % in.width), y = static_cast<int>(i / in.width);
-    throw std::invalid_argument("image: float32 intensities must be finite, got " + std::to_string(out(x, y)) +
-                                " at (" + std::to_string(x) + ", " + std::to_string(y) + ")");
+    nonFiniteIntensity(i, in.width, out(static_cast<int>(i % in.width), static_cast<int>(i / in.width)));
   }
   return out;
 }
 
 Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth, int threads) {
   Image<float> out(in.width, in.height);
-  const auto* base = static_cast<const std::uint8_t*>(in.data);
-  const float inv_scale = static_cast<float>(1.0 / in.scale);
   forRows(threads, in.height, pixelCount(in.width, in.height), [&](int y0, int y1) {
-    for (int y = y0; y < y1; ++y) {
-      const std::uint8_t* src = base + y * in.row_stride;
-      float* dst = out.row(y);
-      for (int x = 0; x < in.width; ++x) {
-        float z;
-        if (in.type == DepthInput::Type::UInt16) {
-          std::uint16_t raw;
-          std::memcpy(&raw, src + x * in.pixel_stride, sizeof(raw));
-          z = static_cast<float>(raw) * inv_scale;
-          if (raw == 0) z = kNaN;
-        } else {
-          std::memcpy(&z, src + x * in.pixel_stride, sizeof(z));
-        }
-        // Written so that NaN fails the test and becomes missing.
-        dst[x] = (z >= min_depth && z <= max_depth) ? z : kNaN;
-      }
-    }
+    for (int y = y0; y < y1; ++y) depthRow(in, y, min_depth, max_depth, out.row(y));
   });
   return out;
+}
+
+std::size_t halfFromInput(const ColorInput& color, const DepthInput& depth, float min_depth, float max_depth,
+                          Image<float>& intensity, Image<float>& depth_out, int threads) {
+  if (color.width != depth.width || color.height != depth.height)
+    throw std::invalid_argument("halfFromInput: image and depth sizes differ");
+  const int W = color.width, w = W / 2, h = color.height / 2;
+  intensity.resize(w, h);
+  depth_out.resize(w, h);
+  FirstFailure bad;
+  std::atomic<std::size_t> valid{0};
+  forRows(threads, h, pixelCount(W, color.height), [&](int y0, int y1) {
+    // Two full-resolution rows of each image at a time, converted as the full path does.
+    std::vector<float> rows(4 * static_cast<std::size_t>(W));
+    float* g0 = rows.data();
+    float* g1 = g0 + W;
+    float* z0 = g1 + W;
+    float* z1 = z0 + W;
+    std::size_t n = 0;
+    for (int y = y0; y < y1; ++y) {
+      for (int k = 0; k < 2; ++k) {
+        const int x = intensityRow(color, 2 * y + k, k ? g1 : g0);
+        if (x >= 0) {
+          bad.record(static_cast<long long>(2 * y + k) * W + x);
+          return;
+        }
+      }
+      depthRow(depth, 2 * y, min_depth, max_depth, z0);
+      depthRow(depth, 2 * y + 1, min_depth, max_depth, z1);
+      float* di = intensity.row(y);
+      for (int x = 0; x < w; ++x) di[x] = 0.25f * ((g0[2 * x] + g0[2 * x + 1]) + (g1[2 * x] + g1[2 * x + 1]));
+      float* dz = depth_out.row(y);
+      downsampleDepthRow(z0, z1, dz, w);
+      for (int x = 0; x < w; ++x) n += (dz[x] == dz[x]) ? 1 : 0;
+    }
+    valid.fetch_add(n, std::memory_order_relaxed);
+  });
+  if (bad.any()) {
+    // Report the pixel as the full path would (it converts the whole image first).
+    const long long i = bad.index.load();
+    const int x = static_cast<int>(i % W), y = static_cast<int>(i / W);
+    float v;
+    std::memcpy(&v, color.data + y * color.row_stride + x * color.pixel_stride, sizeof(v));
+    nonFiniteIntensity(i, W, v);
+  }
+  return valid.load();
 }
 
 Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map, int threads) {

@@ -56,8 +56,18 @@ RgbdFrame::RgbdFrame(const PinholeCamera& camera, const ColorInput& color, const
     throw std::invalid_argument("finest_level: a " + std::to_string(width()) + "x" + std::to_string(height()) +
                                 " frame has levels 0.." + std::to_string(maxLevels() - 1) + ", got " +
                                 std::to_string(options_.finest_level));
-  Image<float> gray = intensityFromColor(color, threads);
   std::size_t valid = 0;
+  if (options_.finest_level >= 1 && !camera.hasDistortion() && !options_.smooth) {
+    // Never used at full resolution and nothing to undistort: level 1 straight from the input
+    // (the same values as downsampling level 0), level 0 stays empty.
+    auto l1 = std::make_unique<Level>();
+    valid = halfFromInput(color, depth, options_.min_depth, options_.max_depth, l1->intensity, l1->depth, threads);
+    valid_depth_ratio_ = static_cast<float>(valid) / static_cast<float>(l1->depth.size());
+    levels_.push_back(nullptr);
+    levels_.push_back(std::move(l1));
+    return;
+  }
+  Image<float> gray = intensityFromColor(color, threads);
   if (options_.finest_level >= 1 && camera.halfResolutionMap() != nullptr) {
     // Never used at full resolution: resample level 1 from the raw images directly (a quarter
     // of the lookups), level 0 stays empty.

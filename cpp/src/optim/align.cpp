@@ -67,6 +67,11 @@ void AlignOptions::validate() const {
     if (max_iterations_per_level[i] < 0 || max_iterations_per_level[i] > 10000)
       bad("max_iterations_per_level[" + std::to_string(i) + "]: expected 0..10000, got " +
           std::to_string(max_iterations_per_level[i]));
+  // 0 skips the iterations of a coarse level; at the finest level it would return the initial
+  // guess as if it were an estimate.
+  if (iterationsAt(finest_level) < 1)
+    bad("max_iterations_per_level[" + std::to_string(finest_level) +
+        "]: the finest level used (finest_level) needs at least 1 iteration, got 0");
   if (!(step_tolerance >= 0) || !std::isfinite(step_tolerance)) bad("step_tolerance: expected a finite value >= 0");
   if (!(cost_tolerance >= 0) || !std::isfinite(cost_tolerance)) bad("cost_tolerance: expected a finite value >= 0");
   if (!(step_pixel_tolerance >= 0) || !std::isfinite(step_pixel_tolerance))

@@ -48,6 +48,15 @@ Image<float> intensityFromColor(const ColorInput& in, int threads = 1);
 /// becomes NaN, which is how every later stage recognises it.
 Image<float> depthFromInput(const DepthInput& in, float min_depth, float max_depth, int threads = 1);
 
+/// Pyramid level 1 straight from undistorted full-resolution input, for frames that are never
+/// used at full resolution: bit for bit
+///   intensity = downsampleIntensity(intensityFromColor(color)),
+///   depth = downsampleDepth(depthFromInput(depth, min_depth, max_depth)),
+/// without writing level 0. Returns the number of valid depths of `depth_out`. Throws
+/// std::invalid_argument as intensityFromColor.
+std::size_t halfFromInput(const ColorInput& color, const DepthInput& depth, float min_depth, float max_depth,
+                          Image<float>& intensity, Image<float>& depth_out, int threads = 1);
+
 /// Resamples a raw (distorted) intensity image into the undistorted camera: bilinear,
 /// coordinates outside the raw image are clamped to its border.
 Image<float> undistortIntensity(const ImageView<const float>& raw, const UndistortMap& map, int threads = 1);

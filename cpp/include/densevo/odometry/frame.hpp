@@ -22,9 +22,11 @@ struct FrameOptions {
   float max_depth = 10.0f;
   /// Binomial pre-smoothing of the full-resolution intensity (see smoothBinomial).
   bool smooth = false;
-  /// The finest pyramid level the frame will be used at (AlignOptions::finest_level). With a
-  /// distorted camera and finest_level >= 1, level 1 is resampled straight from the raw images
-  /// (undistortToHalf) and level 0 is never built: asking for it throws.
+  /// The finest pyramid level the frame will be used at (AlignOptions::finest_level). With
+  /// finest_level >= 1, level 1 is made straight from the input and level 0 is never built
+  /// (asking for it throws): resampled through the level-1 undistortion map with a distorted
+  /// camera (undistortToHalf), the 2x2 means of the converted input otherwise (halfFromInput,
+  /// bit for bit the full path's level 1; not with `smooth`).
   int finest_level = 0;
   /// Threads (calling thread included, 1..256) of the conversion, undistortion and the lazily
   /// built levels, gradients and reference points. Results do not depend on it, bit for bit.
