@@ -62,9 +62,18 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
 * **Data layout.** Structure-of-arrays reference points and residuals in blocks of 128, per-chunk
   residual segments instead of compaction, the trial cost fused into the evaluation, buffers
   reused across alignments (no page faults), images and points never zero-filled.
-* **Threading.** Row-parallel frame preparation and 16 fixed chunks per alignment pass on an own
+* **Threading.** Row-parallel frame preparation and 32 fixed chunks per alignment pass on an own
   fork-join pool that callers keep per thread (bit-identical results for any thread count);
-  OpenMP's spinning barriers had made 2 threads 10x slower on the loaded machine.
+  OpenMP's spinning barriers had made 2 threads 10x slower on the loaded machine. Each thread
+  takes its own contiguous share of the chunks first and steals only what is left, so a
+  chunk's residuals stay in the cache of the core that wrote them through the scale and
+  accumulation passes (inside the passes 2 threads had sped up only 1.74x while chunks were
+  handed out in arrival order); serial work between passes went (the covariance's 1.2 MB
+  pixel-index fill, one scale pass per accepted step). C++ frame to frame on fr1/xyz:
+  1.64x -> 1.86x with 2 threads.
+* **Memory.** A frame's buffers of 8 KiB and more come from a cache of mapped blocks that
+  recycles freed ones: no page faults per frame (about 375 before), and no heap fragmentation,
+  which had made the resident size of a 1000-frame run step and grow by 8 %.
 * **Half resolution.** With `finest_level=1` a distorted frame resamples level 1 straight from the
   raw images (a quarter of the lookups) and never builds level 0.
 
