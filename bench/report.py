@@ -69,8 +69,8 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
   chunk's residuals stay in the cache of the core that wrote them through the scale and
   accumulation passes (inside the passes 2 threads had sped up only 1.74x while chunks were
   handed out in arrival order); serial work between passes went (the covariance's 1.2 MB
-  pixel-index fill, one scale pass per accepted step). C++ frame to frame on fr1/xyz:
-  1.64x -> 1.86x with 2 threads.
+  pixel-index fill, one scale pass per accepted step). C++ frame to frame on fr1/xyz, median
+  over 8 alternating rounds: 2 threads 1.64x -> 1.94x faster than 1.
 * **Memory.** A frame's buffers of 8 KiB and more come from a cache of mapped blocks that
   recycles freed ones: no page faults per frame (about 375 before), and no heap fragmentation,
   which had made the resident size of a 1000-frame run step and grow by 8 %.
