@@ -70,7 +70,10 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
   accumulation passes (inside the passes 2 threads had sped up only 1.74x while chunks were
   handed out in arrival order); serial work between passes went (the covariance's 1.2 MB
   pixel-index fill, one scale pass per accepted step). C++ frame to frame on fr1/xyz, median
-  over 8 alternating rounds: 2 threads 1.64x -> 1.94x faster than 1.
+  over 8 alternating rounds: 2 threads 1.64x -> 1.94x faster than 1. Idle workers spin,
+  yielding, for 30 ms (a frame interval) before they sleep: a sleeping worker takes 0.1-0.5 ms
+  to wake on this virtual machine, and with a 2 ms spin it fell asleep while the next frame
+  was decoded (Python, frames decoded between calls: median 1.55x with 2 ms, 1.79x with 30 ms).
 * **Memory.** A frame's buffers of 8 KiB and more come from a cache of mapped blocks that
   recycles freed ones: no page faults per frame (about 375 before), and no heap fragmentation,
   which had made the resident size of a 1000-frame run step and grow by 8 %.

@@ -47,8 +47,10 @@ class ThreadPool {
 
   /// How long an idle worker spins before it sleeps, in microseconds: the environment variable
   /// DENSEVO_SPIN_US when set (0 = sleep at once, which makes every pass pay the wake-up), else
-  /// 2000, longer than the serial stretches of a frame's preparation and alignment. (OpenMP
-  /// runtimes do the same: OMP_WAIT_POLICY, GOMP_SPINCOUNT, KMP_BLOCKTIME.)
+  /// 30000, a frame interval at 30 Hz: a tracker that gets its next frame within that finds
+  /// its workers awake (OpenMP runtimes spin before blocking too: KMP_BLOCKTIME is 200 ms).
+  /// The cost is a core kept busy (yielding to any other runnable thread) for up to that long
+  /// after the last pass.
   static long spinMicroseconds() {
     const char* env = std::getenv("DENSEVO_SPIN_US");
     if (env && *env) {
@@ -56,7 +58,7 @@ class ThreadPool {
       const long v = std::strtol(env, &end, 10);
       if (end != env && v >= 0) return std::min(v, 10'000'000L);
     }
-    return 2000;
+    return 30000;
   }
 
   /// The calling thread's own pool of `threads` threads, created on first use and kept for the
