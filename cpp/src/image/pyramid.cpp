@@ -291,6 +291,11 @@ void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, flo
 
 void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w);
 
+/// One output row of downsampleIntensity from input rows r0, r1: the 2x2 means.
+void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
+  for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
+}
+
 }  // namespace
 
 Image<float> intensityFromColor(const ColorInput& in, int threads) {
@@ -347,8 +352,7 @@ std::size_t halfFromInput(const ColorInput& color, const DepthInput& depth, floa
       }
       depthRow(depth, 2 * y, min_depth, max_depth, z0);
       depthRow(depth, 2 * y + 1, min_depth, max_depth, z1);
-      float* di = intensity.row(y);
-      for (int x = 0; x < w; ++x) di[x] = 0.25f * ((g0[2 * x] + g0[2 * x + 1]) + (g1[2 * x] + g1[2 * x + 1]));
+      downsampleIntensityRow(g0, g1, intensity.row(y), w);
       float* dz = depth_out.row(y);
       downsampleDepthRow(z0, z1, dz, w);
       for (int x = 0; x < w; ++x) n += (dz[x] == dz[x]) ? 1 : 0;
@@ -494,11 +498,7 @@ Image<float> downsampleIntensity(const ImageView<const float>& in, int threads) 
   Image<float> out(w, h);
   forRows(threads, h, pixelCount(in.width, in.height), [&](int y0, int y1) {
     for (int y = y0; y < y1; ++y) {
-      const float* r0 = in.row(2 * y);
-      const float* r1 = in.row(2 * y + 1);
-      float* dst = out.row(y);
-      for (int x = 0; x < w; ++x)
-        dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
+      downsampleIntensityRow(in.row(2 * y), in.row(2 * y + 1), out.row(y), w);
     }
   });
   return out;

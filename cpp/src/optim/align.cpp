@@ -188,8 +188,9 @@ struct Aligner::Impl {
   float pending[6] = {0, 0, 0, 0, 0, 0};
   /// Fixed number of chunks whatever the thread count: sums are formed chunk by chunk in a
   /// fixed order, so results are bit-identical for any number of threads. More chunks than
-  /// threads, handed out dynamically: on a shared machine a thread that is descheduled holds
-  /// up only its current chunk.
+  /// threads (each thread takes its own share first, then helps with the rest, see
+  /// ThreadPool): on a shared machine a thread that is descheduled holds up only its current
+  /// chunk.
   static constexpr int kChunks = 32;
   /// Depth residual scale (m) below which the depth term carries no information (far below
   /// the millimetre noise of RGB-D depth): see linearizeCurrent.
@@ -523,14 +524,12 @@ struct Aligner::Impl {
     // multiply-add per neighbour. Only the depth term adds to a point's photometric score;
     // without it every score read (a point with a pixel_index entry) is written first.
     constexpr int kS = 8;
+    score_field.resize(kS * n);
     if (use_depth) {
-      score_field.resize(kS * n);
       parallelChunks([&](int k) {
         std::fill(score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_begin[k]),
                   score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_end[k]), 0.f);
       });
-    } else {
-      score_field.resize(kS * n);
     }
     weighted.resize(std::max(pbuf.r.size(), dbuf.r.size()));
     bool first_term = true;
