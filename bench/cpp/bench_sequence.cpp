@@ -1,6 +1,7 @@
 // Frame-to-frame tracking of raw 640x480 frames (NN.rgb: uint8 RGB, NN.depth: uint16 /5000),
-// as written by bench/cpp/export_raw.py, with the TUM fr1 camera: median time per frame of frame
-// preparation and alignment, iterations and points. Usage:
+// as written by bench/cpp/export_raw.py, with the camera of DIR/camera.txt (the TUM fr1 camera
+// with its distortion when that file is missing): median time per frame of frame preparation and
+// alignment, iterations and points. Usage:
 //   bench_sequence DIR [frames] [threads] [finest_level] [min_gradient]
 #include "densevo/optim/align.hpp"
 
@@ -32,6 +33,21 @@ std::vector<T> readRaw(const std::string& path, std::size_t n) {
   }
   return v;
 }
+// DIR/camera.txt: "fx fy cx cy width height [k1 k2 p1 p2 k3]" (export_raw.py); TUM fr1 if absent.
+PinholeCamera readCamera(const std::string& dir) {
+  std::ifstream f(dir + "/camera.txt");
+  if (!f) return PinholeCamera(517.3, 516.5, 318.6, 255.3, 640, 480, Distortion{0.2624, -0.9531, -0.0054, 0.0026, 1.1633});
+  double fx, fy, cx, cy;
+  int w, h;
+  if (!(f >> fx >> fy >> cx >> cy >> w >> h)) {
+    std::fprintf(stderr, "cannot parse %s/camera.txt\n", dir.c_str());
+    std::exit(1);
+  }
+  Distortion d{0, 0, 0, 0, 0};
+  double k[5];
+  if (f >> k[0] >> k[1] >> k[2] >> k[3] >> k[4]) d = Distortion{k[0], k[1], k[2], k[3], k[4]};
+  return PinholeCamera(fx, fy, cx, cy, w, h, d);
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -45,8 +61,8 @@ int main(int argc, char** argv) {
   opt.threads = argc > 3 ? std::atoi(argv[3]) : 1;
   opt.finest_level = argc > 4 ? std::atoi(argv[4]) : 0;
   if (argc > 5) opt.min_gradient = static_cast<float>(std::atof(argv[5]));
-  const int W = 640, H = 480;
-  const PinholeCamera cam(517.3, 516.5, 318.6, 255.3, W, H, Distortion{0.2624, -0.9531, -0.0054, 0.0026, 1.1633});
+  const PinholeCamera cam = readCamera(dir);
+  const int W = cam.width(), H = cam.height();
   std::vector<std::vector<std::uint8_t>> rgb;
   std::vector<std::vector<std::uint16_t>> depth;
   for (int i = 0; i < frames; ++i) {
@@ -78,6 +94,7 @@ int main(int argc, char** argv) {
       auto a = Clock::now();
       FrameOptions fo;
       fo.threads = opt.threads;  // frame preparation on as many threads as the alignment
+      fo.finest_level = opt.finest_level;  // levels below the finest one used are not built
       auto cur = std::make_unique<RgbdFrame>(cam, ci, di, fo);
       // Preparation as a tracker needs it: the current frame's gradients on every level used
       // (its reference points are built when it becomes the reference, inside align).
