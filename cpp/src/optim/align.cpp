@@ -110,6 +110,30 @@ void AlignOptions::validate() const {
 
 namespace {
 
+/// out[i] = r[i] + J[i] delta over [b, e): the residuals after a step that was taken without
+/// being evaluated, summed in the order a = 0..5. Its own function with restrict pointers, so
+/// that it vectorises.
+void shiftResiduals(const float* __restrict r, const float* __restrict const* J, const float* delta,
+                    float* __restrict out, std::size_t b, std::size_t e) {
+  const float* __restrict j0 = J[0];
+  const float* __restrict j1 = J[1];
+  const float* __restrict j2 = J[2];
+  const float* __restrict j3 = J[3];
+  const float* __restrict j4 = J[4];
+  const float* __restrict j5 = J[5];
+  const float d0 = delta[0], d1 = delta[1], d2 = delta[2], d3 = delta[3], d4 = delta[4], d5 = delta[5];
+  for (std::size_t i = b; i < e; ++i) {
+    float ri = r[i];
+    ri += j0[i] * d0;
+    ri += j1[i] * d1;
+    ri += j2[i] * d2;
+    ri += j3[i] * d3;
+    ri += j4[i] * d4;
+    ri += j5[i] * d5;
+    out[i] = ri;
+  }
+}
+
 /// Buffers of one alignment, sized for the largest level seen. Kept between alignments on the
 /// same thread (see Lease): at 640x480 they hold several MB, and allocating them afresh for
 /// every frame costs page faults comparable to a whole level's evaluation.
@@ -512,32 +536,41 @@ struct Aligner::Impl {
   /// g_i = w_i r_i J_i^T / sigma^2 of neighbouring pixels are correlated (interpolation,
   /// gradients, depth noise entering through the warp), so M = sum_ij k_ij g_i g_j^T with a
   /// Bartlett kernel k over a (2R+1)^2 window (Conley 1999), Sigma = H^-1 M H^-1.
+  ///
+  /// Scores live in slots of score_field, 8 floats each, and pixel_index maps a pixel to its
+  /// slot. With the photometric term alone a slot is the residual's own index, so the scores
+  /// are written in order and the points with a score are exactly the residuals of each chunk;
+  /// with the depth term too, both terms of a point add into the point's slot.
   Matrix6d scoreCovariance(float sigma, float depth_sigma, int radius) {
     const ReferencePoints& pts = *ctx.ref;
     const int w = ctx.cur_intensity->width(), h = ctx.cur_intensity->height();
     const std::size_t npix = static_cast<std::size_t>(w) * h;
     const std::size_t n = pts.size();
+    const bool by_point = use_depth && dbuf.count >= 6;
     // pixel_index is -1 everywhere between calls (the entries set here are reset at the end),
     // so only a larger image than any before needs a fill of the whole image.
     if (pixel_index.size() < npix) pixel_index.assign(npix, -1);
-    // Scores padded to 8 floats per point: the window sums below are then one 8-wide
-    // multiply-add per neighbour. Only the depth term adds to a point's photometric score;
-    // without it every score read (a point with a pixel_index entry) is written first.
+    // Scores padded to 8 floats per slot: the window sums below are then one 8-wide
+    // multiply-add per neighbour. Only the depth term adds to a point's photometric score, so
+    // only then are the slots zeroed first; otherwise every slot read is written first.
     constexpr int kS = 8;
-    score_field.resize(kS * n);
-    if (use_depth) {
+    // Slot s starts at slots + kS s, and slot -1 (the first one) is all zeros: a pixel_index
+    // entry of -1 (no score) then reads zeros, without a branch.
+    score_field.resize(kS * (n + 1));
+    std::fill(score_field.begin(), score_field.begin() + kS, 0.f);
+    float* const slots = score_field.data() + kS;
+    if (by_point) {
       parallelChunks([&](int k) {
-        std::fill(score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_begin[k]),
-                  score_field.begin() + static_cast<std::ptrdiff_t>(kS * chunk_end[k]), 0.f);
+        std::fill(slots + kS * chunk_begin[k], slots + kS * chunk_end[k], 0.f);
       });
     }
     weighted.resize(std::max(pbuf.r.size(), dbuf.r.size()));
+    const bool shifted = std::any_of(std::begin(pending), std::end(pending), [](float x) { return x != 0.f; });
     bool first_term = true;
     auto scatter = [&](const ResidualBuffer& buf, float s, const RobustWeight& wf, double tw) {
       const auto& cnt = counts(buf);
       const float inv = 1.f / s;
       const float scale = static_cast<float>(tw) * inv * inv;
-      const bool shifted = std::any_of(std::begin(pending), std::end(pending), [](float x) { return x != 0.f; });
       const bool add = !first_term;
       first_term = false;
       kernels::dispatch(wf, [&](auto kern) {
@@ -546,25 +579,23 @@ struct Aligner::Impl {
           const std::size_t b = chunk_begin[k], e = b + cnt[k];
           float* __restrict wr = weighted.data();
           const float* __restrict r = buf.r.data();
+          const float* __restrict J[6] = {buf.j[0].data(), buf.j[1].data(), buf.j[2].data(),
+                                          buf.j[3].data(), buf.j[4].data(), buf.j[5].data()};
           if (shifted) {
-            for (std::size_t i = b; i < e; ++i) {
-              float ri = r[i];
-              for (int a = 0; a < 6; ++a) ri += buf.j[a][i] * pending[a];
-              wr[i] = kern.weight(ri * inv) * scale * ri;
-            }
+            shiftResiduals(r, J, pending, wr, b, e);
+            for (std::size_t i = b; i < e; ++i) wr[i] = kern.weight(wr[i] * inv) * scale * wr[i];  // vectorises
           } else {
             for (std::size_t i = b; i < e; ++i) wr[i] = kern.weight(r[i] * inv) * scale * r[i];  // vectorises
           }
-          const float* __restrict J[6] = {buf.j[0].data(), buf.j[1].data(), buf.j[2].data(),
-                                          buf.j[3].data(), buf.j[4].data(), buf.j[5].data()};
           const std::int32_t* __restrict point = buf.point.data();
           const std::int32_t* __restrict pu = pts.u.data();
           const std::int32_t* __restrict pv = pts.v.data();
-          float* __restrict field = score_field.data();
+          float* __restrict field = slots;
           std::int32_t* __restrict index = pixel_index.data();
           for (std::size_t i = b; i < e; ++i) {
             const std::int32_t p = point[i];
-            float* g = field + kS * static_cast<std::size_t>(p);
+            const std::size_t slot = by_point ? static_cast<std::size_t>(p) : i;
+            float* g = field + kS * slot;
             const float wi = wr[i];
             if (add) {
               for (int a = 0; a < 6; ++a) g[a] += wi * J[a][i];
@@ -572,13 +603,13 @@ struct Aligner::Impl {
               for (int a = 0; a < 6; ++a) g[a] = wi * J[a][i];
               g[6] = g[7] = 0.f;
             }
-            index[static_cast<std::size_t>(pv[p]) * w + pu[p]] = p;
+            index[static_cast<std::size_t>(pv[p]) * w + pu[p]] = static_cast<std::int32_t>(slot);
           }
         });
       });
     };
     scatter(pbuf, sigma, opt.weight, 1.0);
-    if (use_depth && dbuf.count >= 6) scatter(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
+    if (by_point) scatter(dbuf, depth_sigma, opt.depth_weight, opt.geometric_weight);
     // M = sum_i g_i h_i^T with h_i = sum_j k_ij g_j over the full window around i. The sum
     // over i is estimated from an evenly spaced subset of at most kCentres points, scaled
     // by (all points / subset): unbiased, and the cost no longer grows with the resolution.
@@ -587,38 +618,53 @@ struct Aligner::Impl {
     float kw[9];
     for (int d = 0; d <= radius; ++d) kw[d] = 1.f - static_cast<float>(d) / norm;
     auto has_score = [&](std::size_t p) { return pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] >= 0; };
-    // Points with a score, per chunk of the point range; the centres are every stride-th of
-    // them in point order, whatever the chunking.
+    // Points with a score, per chunk of the point range: the photometric residuals of the chunk,
+    // or (with the depth term) counted. The centres are every stride-th of them in point order,
+    // whatever the chunking.
     std::vector<std::size_t> seen_before(chunks + 1, 0);
-    parallelChunks([&](int k) {
-      std::size_t c = 0;
-      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) c += has_score(p) ? 1 : 0;
-      seen_before[k + 1] = c;
-    });
+    if (by_point) {
+      parallelChunks([&](int k) {
+        std::size_t c = 0;
+        for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) c += has_score(p) ? 1 : 0;
+        seen_before[k + 1] = c;
+      });
+    } else {
+      for (int k = 0; k < chunks; ++k) seen_before[k + 1] = chunk_np[k];
+    }
     for (int k = 0; k < chunks; ++k) seen_before[k + 1] += seen_before[k];
     const std::size_t valid = seen_before[chunks];
     const std::size_t stride = std::max<std::size_t>(1, valid / kCentres);
-    // Double accumulators: float sums of many products lost positive semi-definiteness.
-    std::vector<std::array<double, 36>> Mk(chunks);
+    // Kernel weight of each window offset, row by row: k(du, dv) = k(du) k(dv).
+    const int span = 2 * radius + 1;
+    float kk_table[17 * 17];
+    for (int dv = -radius; dv <= radius; ++dv)
+      for (int du = -radius; du <= radius; ++du)
+        kk_table[(dv + radius) * span + du + radius] = kw[dv < 0 ? -dv : dv] * kw[du < 0 ? -du : du];
+    // Double accumulators (float sums of many products lost positive semi-definiteness), a
+    // row of 6 padded to 8 so that a centre's outer product is six vector multiply-adds.
+    typedef double DLanes __attribute__((vector_size(kS * sizeof(double))));
+    std::vector<std::array<DLanes, 6>> Mk(chunks);
     std::vector<std::size_t> centres_k(chunks, 0);
     // Eight lanes, the padded score: one multiply-add per neighbour (GCC/Clang vectors).
     typedef float Lanes __attribute__((vector_size(kS * sizeof(float))));
-    parallelChunks([&](int k) {
-      std::array<double, 36>& Md = Mk[k];
-      Md.fill(0.0);
-      // Centres are the valid points whose rank (in point order) is a multiple of stride:
-      // skip counts the valid points before the next one.
-      std::size_t skip = (stride - seen_before[k] % stride) % stride;
-      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) {
-        if (!has_score(p)) continue;
-        if (skip > 0) {
-          --skip;
-          continue;
+    // Adds g_i h_i^T of the centre at pixel (u, v) with score slot gi to Md.
+    auto centre = [&](int u, int v, const float* gi, std::array<DLanes, 6>& Md) {
+      Lanes hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+      const float* field = slots;
+      if (v >= radius && v + radius < h && u >= radius && u + radius < w) {
+        // The whole window inside the image: no bounds checks, and a pixel without a score
+        // reads the zero slot -1 instead of branching. The terms are summed in the same order
+        // as below.
+        const std::int32_t* row = &pixel_index[static_cast<std::size_t>(v - radius) * w + (u - radius)];
+        const float* kk = kk_table;
+        for (int dv = 0; dv < span; ++dv, row += w) {
+          for (int du = 0; du < span; ++du) {
+            Lanes gj;
+            std::memcpy(&gj, field + kS * static_cast<std::ptrdiff_t>(row[du]), sizeof(gj));
+            hs += *kk++ * gj;
+          }
         }
-        skip = stride - 1;
-        const int u = pts.u[p], v = pts.v[p];
-        const float* gi = &score_field[kS * p];
-        Lanes hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+      } else {
         for (int dv = -radius; dv <= radius; ++dv) {
           const int vv = v + dv;
           if (vv < 0 || vv >= h) continue;
@@ -631,24 +677,58 @@ struct Aligner::Impl {
             if (q < 0) continue;
             const float kk = kv * kw[du < 0 ? -du : du];
             Lanes gj;
-            std::memcpy(&gj, &score_field[kS * static_cast<std::size_t>(q)], sizeof(gj));
+            std::memcpy(&gj, field + kS * static_cast<std::size_t>(q), sizeof(gj));
             hs += kk * gj;
           }
         }
-        for (int a = 0; a < 6; ++a)
-          for (int c = 0; c < 6; ++c) Md[6 * a + c] += static_cast<double>(gi[a]) * static_cast<double>(hs[c]);
+      }
+      const DLanes hd = __builtin_convertvector(hs, DLanes);
+      for (int a = 0; a < 6; ++a) Md[a] += static_cast<double>(gi[a]) * hd;
+    };
+    parallelChunks([&](int k) {
+      std::array<DLanes, 6>& Md = Mk[k];
+      for (DLanes& row : Md) row = DLanes{0, 0, 0, 0, 0, 0, 0, 0};
+      // Centres are the points with a score whose rank (in point order) is a multiple of
+      // stride: skip counts those before the next one.
+      std::size_t skip = (stride - seen_before[k] % stride) % stride;
+      if (!by_point) {  // the slots of chunk k are its residuals, in point order
+        const std::size_t b = chunk_begin[k], e = b + chunk_np[k];
+        for (std::size_t i = b + skip; i < e; i += stride) {
+          const std::int32_t p = pbuf.point[i];
+          centre(pts.u[p], pts.v[p], slots + kS * i, Md);
+          ++centres_k[k];
+        }
+        return;
+      }
+      for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p) {
+        if (!has_score(p)) continue;
+        if (skip > 0) {
+          --skip;
+          continue;
+        }
+        skip = stride - 1;
+        centre(pts.u[p], pts.v[p], slots + kS * p, Md);
         ++centres_k[k];
       }
     });
     // Back to -1 everywhere for the next call.
     parallelChunks([&](int k) {
+      if (!by_point) {
+        const std::size_t b = chunk_begin[k], e = b + chunk_np[k];
+        for (std::size_t i = b; i < e; ++i) {
+          const std::int32_t p = pbuf.point[i];
+          pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = -1;
+        }
+        return;
+      }
       for (std::size_t p = chunk_begin[k]; p < chunk_end[k]; ++p)
         pixel_index[static_cast<std::size_t>(pts.v[p]) * w + pts.u[p]] = -1;
     });
     double Md[36] = {};
     std::size_t centres = 0;
     for (int k = 0; k < chunks; ++k) {  // fixed order: deterministic
-      for (int i = 0; i < 36; ++i) Md[i] += Mk[k][i];
+      for (int a = 0; a < 6; ++a)
+        for (int c = 0; c < 6; ++c) Md[6 * a + c] += Mk[k][a][c];
       centres += centres_k[k];
     }
     const Matrix6d X = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(Md);
