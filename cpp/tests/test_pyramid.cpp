@@ -344,33 +344,45 @@ TEST(FrameThreads, ParallelPassesEqualSerialOnes) {
 
 TEST(FrameThreads, ReferenceSelectionEqualsAPlainScan) {
   const RawFrame raw;
-  const PinholeCamera cam = test::testCamera(raw.w, raw.h);
-  const Image<float> I = intensityFromColor(raw.color());
-  const Image<float> Z = depthFromInput(raw.depthInput(), 0.1f, 10.f);
-  for (const SelectionParams p : {SelectionParams{0.03f, false}, SelectionParams{0.03f, true}, SelectionParams{0.f, false}}) {
-    // The selection rule written out pixel by pixel, appending as it goes.
-    ReferencePoints ref;
-    for (int v = 1; v < raw.h - 1; ++v)
-      for (int u = 1; u < raw.w - 1; ++u) {
-        const float z = Z(u, v);
-        if (std::isnan(z)) continue;
-        const float gx = 0.5f * (I(u + 1, v) - I(u - 1, v));
-        const float gy = 0.5f * (I(u, v + 1) - I(u, v - 1));
-        bool keep = gx * gx + gy * gy >= p.min_gradient * p.min_gradient;
-        if (!keep && p.depth_term && u % 2 == 0 && v % 2 == 0)
-          keep = std::isfinite(Z(u + 1, v) - Z(u - 1, v)) && std::isfinite(Z(u, v + 1) - Z(u, v - 1));
-        if (!keep) continue;
-        ref.x.push_back((static_cast<float>(u) - static_cast<float>(cam.cx())) * static_cast<float>(1.0 / cam.fx()) * z);
-        ref.y.push_back((static_cast<float>(v) - static_cast<float>(cam.cy())) * static_cast<float>(1.0 / cam.fy()) * z);
-        ref.z.push_back(z);
-        ref.intensity.push_back(I(u, v));
-        ref.u.push_back(u);
-        ref.v.push_back(v);
+  const Image<float> I_full = intensityFromColor(raw.color());
+  const Image<float> Z_full = depthFromInput(raw.depthInput(), 0.1f, 10.f);
+  // Widths whose inner run (w - 2) is a multiple of 8 and two that are not, so the packed
+  // pass of the selection ends on a partial group of pixels.
+  for (int w : {raw.w, 317, 203}) {
+    SCOPED_TRACE("width " + std::to_string(w));
+    const int h = raw.h;
+    Image<float> I(w, h), Z(w, h);
+    for (int v = 0; v < h; ++v)
+      for (int u = 0; u < w; ++u) {
+        I(u, v) = I_full(u, v);
+        Z(u, v) = Z_full(u, v);
       }
-    EXPECT_GT(ref.size(), 1000u);
-    for (int threads : {1, 2, 7}) {
-      SCOPED_TRACE("threads " + std::to_string(threads));
-      EXPECT_TRUE(samePoints(selectReferencePoints(I.view(), Z.view(), cam, p, threads), ref));
+    const PinholeCamera cam = test::testCamera(w, h);
+    for (const SelectionParams p : {SelectionParams{0.03f, false}, SelectionParams{0.03f, true}, SelectionParams{0.f, false}}) {
+      // The selection rule written out pixel by pixel, appending as it goes.
+      ReferencePoints ref;
+      for (int v = 1; v < h - 1; ++v)
+        for (int u = 1; u < w - 1; ++u) {
+          const float z = Z(u, v);
+          if (std::isnan(z)) continue;
+          const float gx = 0.5f * (I(u + 1, v) - I(u - 1, v));
+          const float gy = 0.5f * (I(u, v + 1) - I(u, v - 1));
+          bool keep = gx * gx + gy * gy >= p.min_gradient * p.min_gradient;
+          if (!keep && p.depth_term && u % 2 == 0 && v % 2 == 0)
+            keep = std::isfinite(Z(u + 1, v) - Z(u - 1, v)) && std::isfinite(Z(u, v + 1) - Z(u, v - 1));
+          if (!keep) continue;
+          ref.x.push_back((static_cast<float>(u) - static_cast<float>(cam.cx())) * static_cast<float>(1.0 / cam.fx()) * z);
+          ref.y.push_back((static_cast<float>(v) - static_cast<float>(cam.cy())) * static_cast<float>(1.0 / cam.fy()) * z);
+          ref.z.push_back(z);
+          ref.intensity.push_back(I(u, v));
+          ref.u.push_back(u);
+          ref.v.push_back(v);
+        }
+      EXPECT_GT(ref.size(), 1000u);
+      for (int threads : {1, 2, 7}) {
+        SCOPED_TRACE("threads " + std::to_string(threads));
+        EXPECT_TRUE(samePoints(selectReferencePoints(I.view(), Z.view(), cam, p, threads), ref));
+      }
     }
   }
 }

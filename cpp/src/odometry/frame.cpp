@@ -2,8 +2,15 @@
 
 #include "densevo/optim/thread_pool.hpp"
 
+#if defined(__AVX2__)
+#include <immintrin.h>
+
+#include <array>
+#endif
+
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 
@@ -185,6 +192,82 @@ int markRow(const float* __restrict ir, const float* __restrict iu, const float*
   return n;
 }
 
+/// Output arrays of pass 2 of selectReferencePoints.
+struct PointWriter {
+  float *x, *y, *z, *intensity;
+  std::int32_t *u, *v;
+};
+
+#if defined(__AVX2__)
+/// For each 8-bit mask, the lane numbers of its set bits in increasing order, one per byte
+/// (the unused bytes 0): the permutation that left-packs those lanes.
+constexpr std::array<std::uint64_t, 256> packTable() {
+  std::array<std::uint64_t, 256> t{};
+  for (int m = 0; m < 256; ++m) {
+    std::uint64_t packed = 0;
+    int k = 0;
+    for (int lane = 0; lane < 8; ++lane)
+      if (m & (1 << lane)) packed |= static_cast<std::uint64_t>(lane) << (8 * k++);
+    t[static_cast<std::size_t>(m)] = packed;
+  }
+  return t;
+}
+constexpr std::array<std::uint64_t, 256> kPackTable = packTable();
+#endif
+
+/// Pass 2 on one row: appends the pixels u in [1, w-1) with mask[u] set as points at out[n..],
+/// returns the new n. Writes stay below end (the first point of the next row range, which
+/// another thread may be writing).
+std::size_t packRow(const float* __restrict ir, const float* __restrict zr, const std::uint8_t* __restrict mask,
+                    int w, int v, float ifx, float ify, float cx, float cy, const PointWriter& out, std::size_t n,
+                    std::size_t end) {
+  const float yv = (static_cast<float>(v) - cy) * ify;
+  int u = 1;
+#if defined(__AVX2__)
+  // Eight pixels at a time, left-packed: the lane numbers of the selected pixels (a table
+  // lookup on the mask bits) permute every output vector, which is stored whole at n; the lanes past the
+  // selected ones are overwritten by the next store. Same arithmetic as the scalar loop below,
+  // so the points are bit for bit the same, without its mispredicted branch per pixel.
+  const __m256 vcx = _mm256_set1_ps(cx), vifx = _mm256_set1_ps(ifx), vyv = _mm256_set1_ps(yv);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256i vv = _mm256_set1_epi32(v);
+  for (; u + 8 <= w - 1 && n + 8 <= end; u += 8) {
+    std::int64_t bytes;
+    std::memcpy(&bytes, mask + u, 8);
+    const __m128i set = _mm_cmpgt_epi8(_mm_cvtsi64_si128(bytes), _mm_setzero_si128());
+    const unsigned bits = static_cast<unsigned>(_mm_movemask_epi8(set)) & 0xFFu;
+    if (bits == 0) continue;
+    const std::uint64_t picked = kPackTable[bits];
+    const __m256i perm = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(static_cast<long long>(picked)));
+    const __m256i uu = _mm256_add_epi32(_mm256_set1_epi32(u), lane);
+    const __m256 z = _mm256_loadu_ps(zr + u);
+    const __m256 x = _mm256_mul_ps(_mm256_mul_ps(_mm256_sub_ps(_mm256_cvtepi32_ps(uu), vcx), vifx), z);
+    const __m256 y = _mm256_mul_ps(vyv, z);
+    _mm256_storeu_ps(out.x + n, _mm256_permutevar8x32_ps(x, perm));
+    _mm256_storeu_ps(out.y + n, _mm256_permutevar8x32_ps(y, perm));
+    _mm256_storeu_ps(out.z + n, _mm256_permutevar8x32_ps(z, perm));
+    _mm256_storeu_ps(out.intensity + n, _mm256_permutevar8x32_ps(_mm256_loadu_ps(ir + u), perm));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.u + n), _mm256_permutevar8x32_epi32(uu, perm));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.v + n), vv);
+    n += static_cast<std::size_t>(__builtin_popcount(bits));
+  }
+#else
+  (void)end;
+#endif
+  for (; u < w - 1; ++u) {
+    if (!mask[u]) continue;
+    const float z = zr[u];
+    out.x[n] = (static_cast<float>(u) - cx) * ifx * z;
+    out.y[n] = yv * z;
+    out.z[n] = z;
+    out.intensity[n] = ir[u];
+    out.u[n] = u;
+    out.v[n] = v;
+    ++n;
+  }
+  return n;
+}
+
 }  // namespace
 
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
@@ -237,31 +320,13 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
   pts.u.resize(total);
   pts.v.resize(total);
 
+  const PointWriter out{pts.x.data(), pts.y.data(), pts.z.data(), pts.intensity.data(), pts.u.data(), pts.v.data()};
   parallelFor(run_threads, parts, [&](int k) {
     if (count[k] == 0) return;
     std::size_t n = offset[k];
-    float* px = pts.x.data();
-    float* py = pts.y.data();
-    float* pz = pts.z.data();
-    float* pi = pts.intensity.data();
-    std::int32_t* pu = pts.u.data();
-    std::int32_t* pv = pts.v.data();
     for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
-      const float* ir = I.row(v);
-      const float* zr = Z.row(v);
       const std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * w;
-      const float yv = (static_cast<float>(v) - cy) * ify;
-      for (int u = 1; u < w - 1; ++u) {
-        if (!mask[u]) continue;
-        const float z = zr[u];
-        px[n] = (static_cast<float>(u) - cx) * ifx * z;
-        py[n] = yv * z;
-        pz[n] = z;
-        pi[n] = ir[u];
-        pu[n] = u;
-        pv[n] = v;
-        ++n;
-      }
+      n = packRow(I.row(v), Z.row(v), mask, w, v, ifx, ify, cx, cy, out, n, offset[k + 1]);
     }
   });
   return pts;
