@@ -354,6 +354,28 @@ TEST(EstimateScale, StudentTRecoversTheScaleOfTDistributedResiduals) {
   }
 }
 
+// The extrapolated iteration reaches the fixed point of eq. 12 in far fewer passes than the
+// plain one (whose error shrinks by about 3 / (nu + 3) = 0.375 per pass for nu = 5).
+TEST(EstimateScale, StudentTIterationIsAccelerated) {
+  const ScaleOptions opt;  // nu = 5, tolerance 1e-5
+  const std::vector<float> r = studentTSamples(20000, 5.0, 0.1, 7);
+  std::vector<float> scratch;
+  const double fixed = estimateScale(r.data(), r.size(), opt, scratch);
+  for (double factor : {1.05, 0.95, 0.8, 1.5}) {
+    SCOPED_TRACE("start " + std::to_string(factor) + " x the fixed point");
+    int passes = 0;
+    const float sigma = iterateStudentTScale(r.size(), factor * fixed, opt, [&](float inv_sigma) {
+      ++passes;
+      return studentTScalePass(r.data(), r.size(), inv_sigma, opt.nu);
+    });
+    EXPECT_NEAR(eq12(r, 5.0, sigma), sigma, 2e-5 * sigma);
+    EXPECT_NEAR(sigma, fixed, 2e-5 * fixed);
+    // Plain passes: about log(1e-5 / start error) / log(0.375), 9 from within 5 %.
+    const int plain = static_cast<int>(std::ceil(std::log(1e-5 / std::abs(factor - 1.0)) / std::log(0.375)));
+    EXPECT_LE(passes, std::max(4, plain / 2 + 1)) << "plain iteration: about " << plain;
+  }
+}
+
 TEST(EstimateScale, MadRecoversTheSigmaOfGaussianResiduals) {
   std::vector<float> scratch;
   unsigned seed = 100;

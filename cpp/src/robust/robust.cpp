@@ -144,14 +144,37 @@ float iterateStudentTScale(std::size_t n, double start, const ScaleOptions& opt,
   sigma = std::max(sigma, min_sigma);
   const double nu = opt.nu;
   const double inv_n = 1.0 / static_cast<double>(n);
+  // Aitken's delta-squared extrapolation (Aitken 1926) every second pass: the fixed point
+  // converges linearly, by a nearly constant factor per pass (about 3 / (nu + 3)), so the
+  // geometric tail sigma_2 - d2^2 / (d2 - d1) of the last three iterates, with d1 = sigma_1 -
+  // sigma_0 and d2 = sigma_2 - sigma_1, lands much nearer the fixed point than sigma_2. The
+  // stopping rule is the same as without it: a plain pass that changes sigma by at most the
+  // tolerance.
+  double before = -1.0;  // the iterate before sigma since the last extrapolation, or < 0
   for (int it = 0; it < opt.max_iterations; ++it) {
     const float inv_sigma = static_cast<float>(1.0 / sigma);
     const double mean_g = pass(inv_sigma) * inv_n;
     // Kerl et al. 2013, eq. 12, in the form sigma' = sigma * sqrt((nu + 1) * mean_g).
     const double next = std::max(sigma * std::sqrt((nu + 1.0) * mean_g), min_sigma);
-    const bool converged = std::abs(next - sigma) <= static_cast<double>(opt.tolerance) * next;
+    if (std::abs(next - sigma) <= static_cast<double>(opt.tolerance) * next) {
+      sigma = next;
+      break;
+    }
+    if (before > 0.0) {
+      const double d1 = sigma - before, d2 = next - sigma;
+      // Only for a contracting sequence (|d2| < |d1|), and only to a finite value above the
+      // bound: without a positive maximum the iterates fall towards 0 and are left to do so.
+      if (std::abs(d2) < std::abs(d1)) {
+        const double extrapolated = next - d2 * d2 / (d2 - d1);
+        if (std::isfinite(extrapolated) && extrapolated > min_sigma) {
+          sigma = extrapolated;
+          before = -1.0;
+          continue;
+        }
+      }
+    }
+    before = sigma;
     sigma = next;
-    if (converged) break;
   }
   return static_cast<float>(sigma);
 }
