@@ -79,6 +79,13 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
   which had made the resident size of a 1000-frame run step and grow by 8 %.
 * **Half resolution.** With `finest_level=1` a distorted frame resamples level 1 straight from the
   raw images (a quarter of the lookups) and never builds level 0.
+* **Fewer branches and passes.** The covariance's window sums read an all-zero slot for pixels
+  without a score instead of branching, and without the depth term its scores are written in
+  residual order (no counting pass): 1.1-1.5 -> 0.7-0.8 ms per alignment, bit-identical. The
+  reference selection left-packs eight pixels at a time instead of branching per pixel. The
+  Student-t scale iteration extrapolates (Aitken) every second pass: 6.8 -> 3.6 passes per
+  estimate. Together: `synth_dynamic` at `finest_level=1`, the one sequence that had missed
+  target (b), 4.99 -> 3.84 ms per frame in `bench_sequence` (medians of 5 alternating rounds).
 
 ## What is measured
 
