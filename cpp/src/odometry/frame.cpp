@@ -4,11 +4,10 @@
 
 #if defined(__AVX2__)
 #include <immintrin.h>
-
-#include <array>
 #endif
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
