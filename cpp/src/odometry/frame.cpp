@@ -224,9 +224,10 @@ std::size_t packRow(const float* __restrict ir, const float* __restrict zr, cons
   int u = 1;
 #if defined(__AVX2__)
   // Eight pixels at a time, left-packed: the lane numbers of the selected pixels (a table
-  // lookup on the mask bits) permute every output vector, which is stored whole at n; the lanes past the
-  // selected ones are overwritten by the next store. Same arithmetic as the scalar loop below,
-  // so the points are bit for bit the same, without its mispredicted branch per pixel.
+  // lookup on the mask bits) permute every output vector, which is stored whole at n; the
+  // lanes past the selected ones are overwritten by the next store. Same arithmetic as the
+  // scalar loop below, so the points are bit for bit the same, without its mispredicted
+  // branch per pixel.
   const __m256 vcx = _mm256_set1_ps(cx), vifx = _mm256_set1_ps(ifx), vyv = _mm256_set1_ps(yv);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   const __m256i vv = _mm256_set1_epi32(v);

@@ -256,10 +256,10 @@ struct ScaleOptions {
 ///    3 / (nu + 3) per pass (0.375 for nu = 5), so a start within 5 % needs about 10 plain
 ///    passes to reach 1e-5. Every second pass of a contracting sequence is therefore followed
 ///    by Aitken's delta-squared extrapolation of the last three iterates, which takes that to
-///    5 passes (t-distributed residuals, starts 0.8-1.05 times the answer); the stopping rule
-///    stays a plain pass that changes sigma by less than the tolerance. The t-likelihood has no positive maximum when fewer than a fraction
-///    1 / (nu + 1) of the residuals are non-zero; the iteration then decreases towards 0 and the
-///    result is `opt.min_sigma`.
+///    5-6 passes (t-distributed residuals, starts 0.8-1.5 times the answer); the stopping rule
+///    stays a plain pass that changes sigma by less than the tolerance. The t-likelihood has
+///    no positive maximum when fewer than a fraction 1 / (nu + 1) of the residuals are
+///    non-zero; the iteration then decreases towards 0 and the result is `opt.min_sigma`.
 ///    Robustness: this is an M-estimator of scale with breakdown point 1 / (nu + 1) (1/6 for
 ///    nu = 5): gross outliers inflate sigma by a bounded factor only while their fraction stays
 ///    below that, and dominate it beyond.
