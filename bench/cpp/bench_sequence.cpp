@@ -1,7 +1,6 @@
 // Frame-to-frame tracking of raw 640x480 frames (NN.rgb: uint8 RGB, NN.depth: uint16 /5000),
-// as written by bench/cpp/export_raw.py, with the camera of DIR/camera.txt (the TUM fr1 camera
-// with its distortion when that file is missing): median time per frame of frame preparation and
-// alignment, iterations and points. Usage:
+// as written by bench/cpp/export_raw.py, with the camera of DIR/camera.txt (written by it too):
+// median time per frame of frame preparation and alignment, iterations and points. Usage:
 //   bench_sequence DIR [frames] [threads] [finest_level] [min_gradient]
 #include "densevo/optim/align.hpp"
 
@@ -33,14 +32,13 @@ std::vector<T> readRaw(const std::string& path, std::size_t n) {
   }
   return v;
 }
-// DIR/camera.txt: "fx fy cx cy width height [k1 k2 p1 p2 k3]" (export_raw.py); TUM fr1 if absent.
+// DIR/camera.txt: "fx fy cx cy width height [k1 k2 p1 p2 k3]", as export_raw.py writes it.
 PinholeCamera readCamera(const std::string& dir) {
   std::ifstream f(dir + "/camera.txt");
-  if (!f) return PinholeCamera(517.3, 516.5, 318.6, 255.3, 640, 480, Distortion{0.2624, -0.9531, -0.0054, 0.0026, 1.1633});
   double fx, fy, cx, cy;
   int w, h;
-  if (!(f >> fx >> fy >> cx >> cy >> w >> h)) {
-    std::fprintf(stderr, "cannot parse %s/camera.txt\n", dir.c_str());
+  if (!f || !(f >> fx >> fy >> cx >> cy >> w >> h)) {
+    std::fprintf(stderr, "cannot read %s/camera.txt (export the frames with bench/cpp/export_raw.py)\n", dir.c_str());
     std::exit(1);
   }
   Distortion d{0, 0, 0, 0, 0};

@@ -634,12 +634,14 @@ struct Aligner::Impl {
     for (int k = 0; k < chunks; ++k) seen_before[k + 1] += seen_before[k];
     const std::size_t valid = seen_before[chunks];
     const std::size_t stride = std::max<std::size_t>(1, valid / kCentres);
-    // Kernel weight of each window offset, row by row: k(du, dv) = k(du) k(dv).
+    // Kernel weight of each window offset, row by row: k(du, dv) = k(du) k(dv); the weight of
+    // offset (du, dv) is kk_at(du, dv).
     const int span = 2 * radius + 1;
     float kk_table[17 * 17];
     for (int dv = -radius; dv <= radius; ++dv)
       for (int du = -radius; du <= radius; ++du)
         kk_table[(dv + radius) * span + du + radius] = kw[dv < 0 ? -dv : dv] * kw[du < 0 ? -du : du];
+    auto kk_at = [&](int du, int dv) { return kk_table[(dv + radius) * span + du + radius]; };
     // Double accumulators (float sums of many products lost positive semi-definiteness), a
     // row of 6 padded to 8 so that a centre's outer product is six vector multiply-adds.
     typedef double DLanes __attribute__((vector_size(kS * sizeof(double))));
@@ -669,16 +671,14 @@ struct Aligner::Impl {
           const int vv = v + dv;
           if (vv < 0 || vv >= h) continue;
           const std::int32_t* row = &pixel_index[static_cast<std::size_t>(vv) * w];
-          const float kv = kw[dv < 0 ? -dv : dv];
           for (int du = -radius; du <= radius; ++du) {
             const int uu = u + du;
             if (uu < 0 || uu >= w) continue;
             const std::int32_t q = row[uu];
             if (q < 0) continue;
-            const float kk = kv * kw[du < 0 ? -du : du];
             Lanes gj;
             std::memcpy(&gj, field + kS * static_cast<std::size_t>(q), sizeof(gj));
-            hs += kk * gj;
+            hs += kk_at(du, dv) * gj;
           }
         }
       }
