@@ -67,3 +67,31 @@ TEST(ThreadPool, EachThreadTakesItsOwnShareFirst) {
     ASSERT_EQ(worker_first.load(), kChunks / 2) << "pass " << pass;
   }
 }
+
+TEST(ThreadPool, LocalPoolsAreKeptPerSize) {
+  // A caller that alternates thread counts gets the same pool back for each count, so its
+  // workers are not stopped and started at every switch; beyond kMaxLocalPools sizes the least
+  // recently used one is dropped. Run on a thread of its own so that other tests' pools do not
+  // count.
+  std::thread([] {
+    const long before = ThreadPool::constructed();
+    for (int rep = 0; rep < 5; ++rep) {
+      EXPECT_EQ(ThreadPool::local(2).threads(), 2);
+      EXPECT_EQ(ThreadPool::local(3).threads(), 3);
+    }
+    EXPECT_EQ(ThreadPool::constructed() - before, 2);  // one pool per size, not one per switch
+    // More sizes than are kept: 2 was used last of the first two, so 3 is dropped first.
+    static_assert(ThreadPool::kMaxLocalPools == 4, "the sizes below assume four pools");
+    EXPECT_EQ(ThreadPool::local(2).threads(), 2);
+    for (int n : {4, 5, 6}) EXPECT_EQ(ThreadPool::local(n).threads(), n);
+    EXPECT_EQ(ThreadPool::constructed() - before, 5);
+    EXPECT_EQ(ThreadPool::local(2).threads(), 2);  // still kept
+    EXPECT_EQ(ThreadPool::constructed() - before, 5);
+    EXPECT_EQ(ThreadPool::local(3).threads(), 3);  // built again
+    EXPECT_EQ(ThreadPool::constructed() - before, 6);
+    std::atomic<int> calls{0};
+    parallelFor(3, 10, [&](int) { calls.fetch_add(1); });
+    EXPECT_EQ(calls.load(), 10);
+    EXPECT_EQ(ThreadPool::constructed() - before, 6);
+  }).join();
+}

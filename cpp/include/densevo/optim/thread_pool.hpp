@@ -29,6 +29,7 @@ class ThreadPool {
   /// `threads` in total, the calling thread included (so threads - 1 workers).
   explicit ThreadPool(int threads)
       : shares_(static_cast<std::size_t>(std::max(threads, 1))), spin_us_(spinMicroseconds()) {
+    created().fetch_add(1, std::memory_order_relaxed);
     for (int i = 1; i < threads; ++i) workers_.emplace_back([this, i] { workerLoop(i); });
   }
   ~ThreadPool() {
@@ -44,6 +45,10 @@ class ThreadPool {
   ThreadPool& operator=(const ThreadPool&) = delete;
 
   int threads() const { return static_cast<int>(workers_.size()) + 1; }
+
+  /// How many pools the process has constructed so far (a diagnostic: workers are started
+  /// once per pool).
+  static long constructed() { return created().load(std::memory_order_relaxed); }
 
   /// How long an idle worker spins before it sleeps, in microseconds: the environment variable
   /// DENSEVO_SPIN_US when set (0 = sleep at once, which makes every pass pay the wake-up), else
@@ -62,18 +67,29 @@ class ThreadPool {
   }
 
   /// The calling thread's own pool of `threads` threads, created on first use and kept for the
-  /// life of the thread (recreated when another size is asked for): frame preparation and
-  /// alignment run many short passes per frame, and starting threads for each would cost more
-  /// than the passes. Each calling thread has its own pool, so threads that align different
-  /// frames never share one. Not for use from inside a job of the same pool.
+  /// life of the thread: frame preparation and alignment run many short passes per frame, and
+  /// starting threads for each would cost more than the passes. Each calling thread has its
+  /// own pools, so threads that align different frames never share one. A thread keeps the
+  /// pools of its kMaxLocalPools most recently used sizes, so a caller that alternates thread
+  /// counts (frames built with one, aligned with another; or timing 1 against 2 threads) does
+  /// not start and stop threads at every switch; the least recently used size is dropped
+  /// beyond that. Not for use from inside a job of the same pool.
   static ThreadPool& local(int threads) {
-    thread_local std::unique_ptr<ThreadPool> pool;
-    if (!pool || pool->threads() != threads) {
-      pool.reset();
-      pool = std::make_unique<ThreadPool>(threads);
+    thread_local std::vector<std::unique_ptr<ThreadPool>> pools;  // most recently used first
+    for (std::size_t i = 0; i < pools.size(); ++i) {
+      if (pools[i]->threads() == threads) {
+        std::rotate(pools.begin(), pools.begin() + static_cast<std::ptrdiff_t>(i),
+                    pools.begin() + static_cast<std::ptrdiff_t>(i) + 1);
+        return *pools.front();
+      }
     }
-    return *pool;
+    if (pools.size() >= kMaxLocalPools) pools.pop_back();
+    pools.insert(pools.begin(), std::make_unique<ThreadPool>(threads));
+    return *pools.front();
   }
+
+  /// How many pools of different sizes ThreadPool::local keeps per calling thread.
+  static constexpr std::size_t kMaxLocalPools = 4;
 
   /// Calls f(k) for every k in [0, n), on the calling thread and the workers; returns when
   /// all calls have finished. Not reentrant. No allocation: the job is passed by address.
@@ -160,6 +176,11 @@ class ThreadPool {
         cv_done_.notify_one();
       }
     }
+  }
+
+  static std::atomic<long>& created() {
+    static std::atomic<long> n{0};
+    return n;
   }
 
   std::vector<std::thread> workers_;
