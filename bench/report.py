@@ -360,8 +360,30 @@ def validate_rows(data: dict) -> tuple:
     bases, base_problems = _validate_list(data, data.get("scaling_baselines") or [], seq_frames,
                                           True)
     reps, rep_problems = _validate_list(data, data.get("scaling_repeats") or [], seq_frames, False)
-    return (dict(data, results=kept, scaling_baselines=bases, scaling_repeats=reps),
-            problems + base_problems + rep_problems)
+    inter, inter_problems = _validate_interleaved(data, seq_frames)
+    return (dict(data, results=kept, scaling_baselines=bases, scaling_repeats=reps,
+                 scaling_interleaved=inter),
+            problems + base_problems + rep_problems + inter_problems)
+
+
+def _validate_interleaved(data: dict, seq_frames: Dict[str, int]) -> tuple:
+    """The interleaved scaling runs of :func:`validate_rows`: each thread count must have timed
+    ``passes * (timing_frames - 1)`` frames."""
+    kept, problems = [], []
+    for r in data.get("scaling_interleaved") or []:
+        if r.get("sequence") not in seq_frames or r.get("status") != "ok":
+            continue
+        expected = _expected_frames(data, dict(r, threads=2), seq_frames[r["sequence"]])
+        want = int(r.get("passes", 1)) * (expected - 1)
+        counts = {t: len(v.get("align_ms") or []) for t, v in (r.get("per_threads") or {}).items()}
+        if (r.get("frames") != expected or len(counts) < 2
+                or any(c != want for c in counts.values())):
+            problems.append(f"interleaved scaling run of {peers.label(r.get('method', '?'))} on "
+                            f"`{r['sequence']}` (run {r.get('run', 0)}): {r.get('frames')} frames, "
+                            f"{expected} expected; left out.")
+            continue
+        kept.append(r)
+    return kept, problems
 
 
 def _validate_list(data: dict, rows: List[dict], seq_frames: Dict[str, int],
@@ -477,6 +499,9 @@ def _thread_target(data: dict, method: str = "densevo_photo_l0", threads: int = 
             t_one = _per_frame(one)[:t_many.size]
             row["same_run"] = one.get("run", 0) == many.get("run", 0)
             row["frames_timed"] = int(many.get("frames", t_many.size + 1))
+            inter = _interleaved(data, method, seq, threads, many)
+            if inter is not None:
+                row.update(inter)
             pairs = _scaling_pairs(data, method, seq, threads, many)
             if pairs:
                 # Median over the alternating pairs of (1 thread alone, multi-thread) jobs.
@@ -509,6 +534,46 @@ def _thread_target(data: dict, method: str = "densevo_photo_l0", threads: int = 
                                       "frames than the multi-thread run")
         out.append(row)
     return out
+
+
+def _interleaved(data: dict, method: str, seq: str, threads: int, many: dict) -> Optional[dict]:
+    """The interleaved scaling run of ``method`` on ``seq`` (1 against ``threads`` threads,
+    frame by frame in one process) in the run of ``many``: the medians of the per-frame times
+    pooled over its passes, their ratio (the scaling target's verdict), the ratio per pass,
+    and the largest difference between the poses of the two thread counts."""
+    run = many.get("run", 0)
+    for r in data.get("scaling_interleaved") or []:
+        if not (r.get("method") == method and r.get("sequence") == seq
+                and r.get("status") == "ok" and r.get("run", 0) == run):
+            continue
+        per = r.get("per_threads") or {}
+        one, multi = per.get("1"), per.get(str(threads))
+        if one is None or multi is None:
+            continue
+        t1, tn = _per_frame_pooled(one), _per_frame_pooled(multi)
+        if not t1.size or t1.size != tn.size:
+            continue
+        passes = max(1, int(r.get("passes", 1)))
+        split1, splitn = np.array_split(t1, passes), np.array_split(tn, passes)
+        out = {"il_ms_1": float(np.median(t1)), "il_ms_n": float(np.median(tn)),
+               "il_passes": passes, "il_frames": int(r.get("frames", 0)),
+               "il_speedups": [float(np.median(a) / np.median(b)) for a, b in zip(split1, splitn)],
+               "il_pose_diff": (r.get("max_pose_difference") or {}).get(str(threads))}
+        out["il_speedup"] = out["il_ms_1"] / out["il_ms_n"] if out["il_ms_n"] > 0 else math.nan
+        out["il_pass"] = bool(out["il_speedup"] >= TARGET_SPEEDUP)
+        cpu_n = _per_frame_pooled(multi, cpu=True)
+        if cpu_n.size == tn.size and float(np.sum(tn)) > 0:
+            out["il_cores_busy"] = float(np.sum(cpu_n) / np.sum(tn))
+        return out
+    return None
+
+
+def _per_frame_pooled(v: dict, cpu: bool = False) -> np.ndarray:
+    """Preparation + alignment time of each aligned frame of one thread count of an
+    interleaved run (every pass's frames 1..N-1, in order), in ms."""
+    prep = np.asarray(v.get("prep_cpu_ms" if cpu else "prep_ms") or [], dtype=np.float64)
+    align = np.asarray(v.get("align_cpu_ms" if cpu else "align_ms") or [], dtype=np.float64)
+    return prep + align if prep.size == align.size else np.zeros(0)
 
 
 def _scaling_pairs(data: dict, method: str, seq: str, threads: int, many: dict) -> List[tuple]:
@@ -661,19 +726,46 @@ def _targets(data: dict) -> str:
     # (c)
     out.append("")
     out.append(f"**(c) Two threads:** {peers.label(dv0)} with 2 threads at least "
-               f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time). The 2-thread jobs time only "
-               "the first frames of a sequence, so the 1-thread median here is over the same "
-               "frames. *1 thr alone*: a 1-thread job over the same frames run alone just before "
-               "a 2-thread job, the like-for-like comparison (the verdict of the target); the "
-               "pair is run several times, alternating (`--scaling-repeats`), and *2 thr ms*, "
-               "*1 thr alone ms* and *speed-up* are medians over the pairs (*pairs*: each pair's "
-               "speed-up). The "
-               "1-thread phase ran two jobs at a time (`--jobs`), so on a loaded machine the "
-               "wall-time speed-up against it comes out too high; the CPU-based one divides the "
-               "1-thread *CPU* time (what an idle core takes) by the 2-thread wall time, which "
-               "errs the other way. "
-               "*cores busy*: CPU time / wall time of the 2-thread job, below 2 when other "
-               "processes held a core.\n")
+               f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time, preparation + alignment "
+               "per frame). The verdict is the *interleaved* measurement: one process tracks "
+               "the first frames of the sequence with 1 and with 2 threads at once, frame by "
+               "frame (each frame is decoded once, then prepared and aligned by each thread "
+               "count, taking turns in an order that alternates per frame), over several passes "
+               "(`--scaling-repeats`). Both thread counts are timed at the same moments, so a "
+               "change in the machine's load hits both alike. *speed-up*: median 1-thread time "
+               "/ median 2-thread time over all passes' frames; *per pass*: the same ratio per "
+               "pass; *pose diff*: largest difference between the two thread counts' chained "
+               "poses (0 = bit-identical results); *cores busy*: CPU time / wall time of the "
+               "2-thread calls, below 2 when other processes held a core or part of the work is "
+               "serial.\n")
+    out.append(f"| sequence | frames x passes | 1 thr ms | 2 thr ms | speed-up | per pass "
+               f"| >= {TARGET_SPEEDUP:g} | pose diff | cores busy |")
+    out.append("|---|---:|---:|---:|---:|---|---|---:|---:|")
+    for r in t["threads"]:
+        if "il_speedup" not in r:
+            out.append(f"| `{r['sequence']}` | - | - | - | - | - | - | - | - |")
+            continue
+        each = " / ".join(_fmt(x, 2) for x in r.get("il_speedups") or []) or "-"
+        diff = r.get("il_pose_diff")
+        out.append(f"| `{r['sequence']}` | {r['il_frames']} x {r['il_passes']} "
+                   f"| {_fmt(r['il_ms_1'], 2)} | {_fmt(r['il_ms_n'], 2)} "
+                   f"| {_fmt(r['il_speedup'], 2)} | {each} | {_verdict(r.get('il_pass'))} "
+                   f"| {'-' if diff is None else f'{diff:.1e}'} "
+                   f"| {_fmt(r.get('il_cores_busy'), 2)} |")
+    pi, ni = count(t["threads"], "il_pass")
+    out.append("")
+    out.append(f"Speed-up >= {TARGET_SPEEDUP:g}, interleaved, on **{pi} of {ni}** sequences."
+               + _missing_text(t["threads"], len(data["sequences"])))
+    out.append("")
+    out.append("Separate jobs, for comparison: a 1-thread job over the same frames run alone "
+               "just before a 2-thread job, the pair run several times, alternating "
+               "(`--scaling-repeats`); *2 thr ms*, *1 thr alone ms* and *speed-up* are medians "
+               "over the pairs (*pairs*: each pair's speed-up). Jobs seconds apart see different "
+               "loads of the shared machine, which scatters the pairs. The 1-thread phase ran "
+               "two jobs at a time (`--jobs`), so on a loaded machine the wall-time speed-up "
+               "against it comes out too high; the CPU-based one divides the 1-thread *CPU* "
+               "time (what an idle core takes) by the 2-thread wall time, which errs the other "
+               "way. *cores busy*: CPU time / wall time of the 2-thread job.\n")
     out.append("| sequence | frames timed | 2 thr ms | 1 thr alone ms | speed-up | pairs "
                f"| >= {TARGET_SPEEDUP:g} | 1 thr ms (CPU) in the 1-thread phase "
                f"| speed-up wall / CPU-based | >= {TARGET_SPEEDUP:g} wall / CPU-based "
@@ -694,9 +786,9 @@ def _targets(data: dict) -> str:
     ps, ns = count(t["threads"], "pass")
     pc, nc = count(t["threads"], "pass_cpu")
     out.append("")
-    out.append(f"Speed-up >= {TARGET_SPEEDUP:g} against the 1-thread job run alone on {pa} of "
-               f"{na} sequences; against the 1-thread phase on {ps} of {ns} by wall time, {pc} "
-               f"of {nc} CPU-based." + _missing_text(t["threads"], len(data["sequences"])))
+    out.append(f"Separate jobs: speed-up >= {TARGET_SPEEDUP:g} against the 1-thread job run "
+               f"alone on {pa} of {na} sequences; against the 1-thread phase on {ps} of {ns} by "
+               f"wall time, {pc} of {nc} CPU-based.")
     # (d)
     out.append("")
     m = t["memory"]

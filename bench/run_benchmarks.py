@@ -12,10 +12,12 @@ preparation (decoded arrays -> the method's frame object) and the alignment call
 against the ground truth (ATE RMSE, RPE over 1 s and per frame, ``densevo.eval``).
 
 Multi-thread jobs (densevo and OpenCV RGB by default) time the first ``--timing-frames``
-frames, densevo_photo_l0's after a 1-thread job over the same frames run alone, for a
-like-for-like speed-up; that pair is run ``--scaling-repeats`` times, alternating, and the
-speed-up is the median over the pairs (a single pair of 30-frame jobs lasts about a second,
-less than the machine's load swings). A memory run (its own process) tracks a 1000-frame ping-pong stream
+frames. The thread-scaling target is measured on densevo_photo_l0 by an interleaved job: one
+process tracks those frames with 1 and with 2 threads at once, frame by frame, over
+``--scaling-repeats`` passes, so that both thread counts are timed at the same moments
+(``_run_interleaved``). For comparison, a 1-thread job over the same frames also runs alone
+just before the 2-thread job, that pair ``--scaling-repeats`` times, alternating (a single
+pair of 30-frame jobs lasts about a second, less than the machine's load swings). A memory run (its own process) tracks a 1000-frame ping-pong stream
 with ``densevo.odometry.run_sequence`` and samples VmRSS every 50 frames.
 
 Results go to ``<work>/results.json``; the report (``docs/benchmarks.md``) and the plot
@@ -113,6 +115,8 @@ def run_worker(spec_path: str) -> int:
         tmp.write_text(json.dumps(result))
         os.replace(tmp, out_path)
 
+    if spec.get("interleave"):
+        return _run_interleaved(spec, result, write)
     try:
         from densevo import io
 
@@ -186,6 +190,110 @@ def run_worker(spec_path: str) -> int:
             "ok": oks, "align_status": statuses, "hwm_mb": _vm_hwm_mb(),
             "ru_maxrss_self_mb": _maxrss_mb(),
             "supports_initial": bool(getattr(method, "supports_initial", True)),
+        })
+    except Exception as exc:  # reported in the results, the benchmark goes on with other jobs
+        import traceback
+
+        result["status"] = "error"
+        result["message"] = f"{type(exc).__name__}: {exc}"
+        result["traceback"] = traceback.format_exc()[-4000:]
+    write()
+    return 0
+
+
+def _run_interleaved(spec: dict, result: dict, write) -> int:
+    """The thread-scaling measurement: one method with each thread count of
+    ``spec['interleave']``, frame by frame in one process.
+
+    Each pass decodes the first ``max_frames`` frames of the sequence (untimed), then tracks
+    them with every thread count at once: for each frame, each count in turn copies the decoded
+    arrays into a buffer of its own (untimed; so that every call starts, as after a decode, with
+    input its calling thread has just written), prepares the frame and aligns it to its own
+    previous frame. The counts' per-frame times are thus sampled within milliseconds of each
+    other, and a change in the machine's load between them hits all counts alike (separate jobs
+    run seconds apart see different loads). The order of the counts within a frame is fixed in
+    a pass and reversed from one pass to the next; between two calls of a count only the other
+    counts' calls run, well within the pool's spin time, as frames of a 30 Hz stream come. Per
+    count: the per-frame preparation and alignment times (wall and process CPU) pooled over the
+    ``spec['passes']`` passes, and the chained poses of the last pass, to check that the thread
+    count does not change the result.
+    """
+    try:
+        from densevo import io
+
+        seq_info = sequences.BenchSequence.from_json(spec["sequence"])
+        counts = [int(t) for t in spec["interleave"]]
+        methods = {}
+        messages = []
+        for t in counts:
+            checker = peers.create(spec["method"])
+            checker.set_threads(t)
+            result["versions"] = checker.versions()
+            passed, message = peers.self_check(checker,
+                                               peers.load_check_pair(spec["check_pair"]))
+            messages.append(f"{t} thr: {message}")
+            if not passed:
+                result["status"] = "self_check_failed"
+                result["self_check"] = "; ".join(messages)
+                write()
+                return 0
+            method = peers.create(spec["method"])
+            method.set_threads(t)
+            methods[t] = method
+        result["self_check"] = "; ".join(messages)
+        seq = io.load_sequence(seq_info.folder)
+        n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
+        fx, fy, cx, cy, w, h = seq_info.camera
+        camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
+        scale = float(seq_info.depth_scale)
+        timing = {t: {"prep_ms": [], "align_ms": [], "prep_cpu_ms": [], "align_cpu_ms": [],
+                      "failures": 0} for t in counts}
+        cpu, clock = time.process_time, time.perf_counter
+        passes = max(1, int(spec.get("passes", 1)))
+        last_poses: Dict[int, list] = {}
+        buffers: Dict[tuple, tuple] = {}
+        for p in range(passes):
+            decoded = [seq.read_frame(i) for i in range(n)]
+            order = counts if p % 2 == 0 else counts[::-1]
+            prev: Dict[int, object] = {}
+            T_world = {t: np.eye(4) for t in counts}
+            poses: Dict[int, list] = {t: [] for t in counts}
+            for i in range(n):
+                rgb, depth = decoded[i]
+                for t in order:
+                    # Two buffers per count, used in turn: a frame may keep its input, and the
+                    # previous frame is still the reference.
+                    key = (t, i % 2)
+                    if key not in buffers or buffers[key][0].shape != rgb.shape:
+                        buffers[key] = (np.empty_like(rgb), np.empty_like(depth))
+                    rgb_t, depth_t = buffers[key]
+                    np.copyto(rgb_t, rgb)
+                    np.copyto(depth_t, depth)
+                    method, rec = methods[t], timing[t]
+                    c0, t0 = cpu(), clock()
+                    frame = method.prepare(rgb_t, depth_t, camera, scale)
+                    t1, c1 = clock(), cpu()
+                    if t in prev:
+                        T_cur_ref, ok = method.align(prev[t], frame, np.eye(4))
+                        t2, c2 = clock(), cpu()
+                        rec["prep_ms"].append(1000.0 * (t1 - t0))
+                        rec["prep_cpu_ms"].append(1000.0 * (c1 - c0))
+                        rec["align_ms"].append(1000.0 * (t2 - t1))
+                        rec["align_cpu_ms"].append(1000.0 * (c2 - c1))
+                        if not ok:
+                            rec["failures"] += 1
+                            T_cur_ref = np.eye(4)
+                        T_world[t] = T_world[t] @ np.linalg.inv(T_cur_ref)
+                    poses[t].append(np.asarray(T_world[t], dtype=np.float64).ravel().tolist())
+                    prev[t] = frame
+            last_poses = poses
+        ref = np.asarray(last_poses[counts[0]])
+        result.update({
+            "status": "ok", "frames": n, "passes": passes, "interleave": counts,
+            "per_threads": {str(t): timing[t] for t in counts},
+            "max_pose_difference": {str(t): float(np.max(np.abs(np.asarray(last_poses[t]) - ref)))
+                                    for t in counts[1:]},
+            "hwm_mb": _vm_hwm_mb(),
         })
     except Exception as exc:  # reported in the results, the benchmark goes on with other jobs
         import traceback
@@ -458,6 +566,7 @@ def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) 
                 continue
             tag = (f"{spec['method']}__{spec['sequence']['name']}__t{spec['threads']}"
                    + ("__alone" if spec.get("baseline") else "")
+                   + ("__interleaved" if spec.get("interleave") else "")
                    + (f"__r{spec['repeat']}" if spec.get("repeat") else ""))
             spec["output"] = str(jobs_dir / f"{tag}.json")
             spec_path = jobs_dir / f"{tag}.spec.json"
@@ -496,6 +605,12 @@ def run_jobs(specs: List[dict], work: Path, parallel: int, timeout: float, log) 
                 log(f"  {tag}: SELF-CHECK FAILED, method aborted: {res.get('self_check')}")
             elif res["status"] != "ok":
                 log(f"  {tag}: {res['status']}: {res.get('message', '')}")
+            elif "per_threads" in res:
+                meds = {t: np.median(np.asarray(v["prep_ms"]) + np.asarray(v["align_ms"]))
+                        for t, v in res["per_threads"].items()}
+                log(f"  {tag}: {res['frames']} frames x {res['passes']} passes, "
+                    + ", ".join(f"{t} thr {m:.1f} ms/frame" for t, m in meds.items())
+                    + f", {res['process_seconds']:.0f} s")
             else:
                 med = np.median(np.asarray(res["prep_ms"][1:]) + np.asarray(res["align_ms"])) \
                     if res["align_ms"] else float("nan")
@@ -643,7 +758,7 @@ def _merge(old: dict, new: dict, run_info: dict) -> dict:
     merged["sequences"] = old["sequences"] + [s for s in new["sequences"] if s["name"] not in names]
     merged["skipped_methods"] = {**old.get("skipped_methods", {}), **new["skipped_methods"]}
     merged["cli"] = dict(old.get("cli") or {})
-    for name in ("scaling_baselines", "scaling_repeats"):
+    for name in ("scaling_baselines", "scaling_repeats", "scaling_interleaved"):
         # A sequence's pairs are replaced as a whole: a new run's pairs do not mix with old ones.
         new_keys = {(r["method"], r["sequence"]) for r in new.get(name, [])}
         merged[name] = [dict(r, run=r.get("run", 0)) for r in old.get(name, [])
@@ -678,8 +793,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="runs with more than one thread only time the first N frames of each "
                         "sequence (accuracy comes from the 1-thread runs); 0 = all frames")
     p.add_argument("--scaling-repeats", type=int, default=3,
-                   help="times the 1-thread-alone / multi-thread pair of the scaling target is "
-                        "run (alternating); its speed-up is the median over the pairs")
+                   help="passes of the scaling target's interleaved job (1 and 2 threads "
+                        "frame by frame in one process), and times the 1-thread-alone / "
+                        "multi-thread pair shown beside it is run (alternating)")
     p.add_argument("--multithread-methods", nargs="+", default=None, metavar="METHOD",
                    help="methods timed with more than one thread (default and 'all': every "
                         "method of --methods; 'targets': the densevo methods and opencv_rgb, "
@@ -793,6 +909,7 @@ def main(argv=None) -> int:
     all_results: List[dict] = []
     baselines: List[dict] = []
     repeats: List[dict] = []  # multi-thread runs of the scaling pairs after the first
+    interleaved: List[dict] = []  # the scaling target's interleaved runs
     memory: Optional[dict] = None
     phase_seconds: Dict[str, float] = {}
 
@@ -823,6 +940,10 @@ def main(argv=None) -> int:
                         "max_frames": max_frames, "motion_model": args.motion_model,
                         "check_pair": str(check_pair)}
                 if threads > 1 and m in SCALING_BASELINE_METHODS:
+                    # The scaling target's measurement: 1 and `threads` threads frame by frame
+                    # in one process (see _run_interleaved).
+                    specs.append(dict(spec, interleave=[1, threads],
+                                      passes=max(1, args.scaling_repeats)))
                     # The same frames with 1 thread, alone and just before: the 1-thread phase
                     # ran two jobs at a time, so its wall times are not comparable with a job
                     # that had the machine to itself. The pair is repeated, alternating.
@@ -838,7 +959,9 @@ def main(argv=None) -> int:
             + (f", first {max_frames} frames" if max_frames else "") + " ...")
         t0 = time.perf_counter()
         for spec, res in zip(specs, run_jobs(specs, work, parallel, args.timeout, log)):
-            if spec.get("baseline"):
+            if spec.get("interleave"):
+                interleaved.append(res)
+            elif spec.get("baseline"):
                 res["baseline_for_threads"] = threads
                 res["repeat"] = spec.get("repeat", 0)
                 baselines.append(res)
@@ -891,6 +1014,7 @@ def main(argv=None) -> int:
         "results": all_results,
         "scaling_baselines": baselines,
         "scaling_repeats": repeats,
+        "scaling_interleaved": interleaved,
         "cli": {},
         "memory": memory,
         "seconds_preparing_sequences": t_prepared - t_begin,
@@ -907,7 +1031,7 @@ def main(argv=None) -> int:
         data = _merge(json.loads(results_path.read_text()), data, run_info)
     else:
         data["runs"] = [run_info]
-    for res in all_results + baselines + repeats:
+    for res in all_results + baselines + repeats + interleaved:
         res["run"] = len(data["runs"]) - 1
     if memory is not None:
         memory["run"] = len(data["runs"]) - 1

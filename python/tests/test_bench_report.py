@@ -165,3 +165,52 @@ def test_repeated_scaling_pairs_give_the_median_speedup(report):
     clean, problems = report.validate_rows(data)
     assert len(problems) == 1 and "repeated 2-thread run" in problems[0]
     assert len(report.compute_targets(clean)["threads"][0]["speedups_alone"]) == 2
+
+
+def interleaved_row(seq, one, two, passes, frames=3, run=0, diff=0.0):
+    """An interleaved scaling run: per thread count, per-frame (prep, align) pairs pooled over
+    the passes; the 2-thread calls kept 1.5 cores busy."""
+    def rec(times, cores):
+        prep = [float(p) for p, _ in times]
+        align = [float(a) for _, a in times]
+        return {"prep_ms": prep, "align_ms": align, "prep_cpu_ms": [x * cores for x in prep],
+                "align_cpu_ms": [x * cores for x in align], "failures": 0}
+    return {"method": "densevo_photo_l0", "sequence": seq, "threads": 2, "status": "ok",
+            "frames": frames, "passes": passes, "interleave": [1, 2], "run": run,
+            "per_threads": {"1": rec(one, 1.0), "2": rec(two, 1.5)},
+            "max_pose_difference": {"2": diff}}
+
+
+def test_interleaved_scaling_decides_the_target(report):
+    data = results_dict()
+    # Two passes over frames 1-2 of A: 1 thread 10, 12 | 20, 18 ms (median of all 15),
+    # 2 threads 5, 7 | 11, 9 ms (median 8): speed-up 15 / 8; per pass 11/6 and 19/10.
+    data["scaling_interleaved"] = [interleaved_row(
+        "A", [(1, 9), (1, 11), (1, 19), (1, 17)], [(1, 4), (1, 6), (1, 10), (1, 8)], passes=2)]
+    clean, problems = report.validate_rows(data)
+    assert problems == []
+    t = report.compute_targets(clean)["threads"]
+    a = t[0]
+    assert a["il_ms_1"] == pytest.approx(15.0) and a["il_ms_n"] == pytest.approx(8.0)
+    assert a["il_speedup"] == pytest.approx(15.0 / 8.0) and a["il_pass"]
+    assert a["il_speedups"] == pytest.approx([11.0 / 6.0, 19.0 / 10.0])
+    assert a["il_cores_busy"] == pytest.approx(1.5) and a["il_pose_diff"] == 0.0
+    assert "il_speedup" not in t[1]  # B has no interleaved run
+    text = report._targets(clean)
+    assert "| `A` | 3 x 2 | 15.00 | 8.00 | 1.88 | 1.83 / 1.90 | pass | 0.0e+00 | 1.50 |" in text
+    assert "interleaved, on **1 of 1** sequences" in text
+    # Below the target: 1 thread 12 ms against 2 threads 8 ms is 1.5x.
+    data["scaling_interleaved"] = [interleaved_row(
+        "A", [(1, 11)] * 4, [(1, 7)] * 4, passes=2)]
+    a = report.compute_targets(report.validate_rows(data)[0])["threads"][0]
+    assert a["il_speedup"] == pytest.approx(1.5) and a["il_pass"] is False
+    assert "interleaved, on **0 of 1** sequences" in report._targets(report.validate_rows(data)[0])
+    # A run that timed the wrong number of frames is left out, with a message.
+    data["scaling_interleaved"] = [interleaved_row("A", [(1, 11)] * 3, [(1, 7)] * 3, passes=2)]
+    clean, problems = report.validate_rows(data)
+    assert len(problems) == 1 and "interleaved scaling run" in problems[0]
+    assert "il_speedup" not in report.compute_targets(clean)["threads"][0]
+    # So is one of another run than the 2-thread row's.
+    data["scaling_interleaved"] = [interleaved_row("A", [(1, 11)] * 4, [(1, 7)] * 4, passes=2,
+                                                   run=1)]
+    assert "il_speedup" not in report.compute_targets(report.validate_rows(data)[0])["threads"][0]
