@@ -665,11 +665,26 @@ def _best_peer_text(r: dict) -> str:
     return f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
 
 
+def _alone(data: dict) -> List[str]:
+    """Methods whose 1-thread jobs ran alone in every run of ``data`` (not beside another job)."""
+    runs = data.get("runs") or [data]
+    lists = [set(r.get("alone_methods") or []) for r in runs]
+    return sorted(set.intersection(*lists)) if lists else []
+
+
 def _targets(data: dict) -> str:
     t = compute_targets(data)
     dv0, ref, lim0 = TARGET_L0
     dv1, _, lim1 = TARGET_L1
     out = []
+    alone = _alone(data)
+    timed = {r.get("method") for r in data.get("results", []) if r.get("threads") == 1}
+    if alone and timed <= set(alone):
+        out.append("Every 1-thread job ran alone, one at a time.\n")
+    elif alone:
+        out.append("The 1-thread jobs of " + ", ".join(f"`{m}`" for m in alone)
+                   + " ran alone, one at a time; the other 1-thread jobs ran "
+                   "two at a time (`--jobs`).\n")
 
     def count(rows, key):
         have = [r for r in rows if key in r]
@@ -761,11 +776,15 @@ def _targets(data: dict) -> str:
                "just before a 2-thread job, the pair run several times, alternating "
                "(`--scaling-repeats`); *2 thr ms*, *1 thr alone ms* and *speed-up* are medians "
                "over the pairs (*pairs*: each pair's speed-up). Jobs seconds apart see different "
-               "loads of the shared machine, which scatters the pairs. The 1-thread phase ran "
-               "two jobs at a time (`--jobs`), so on a loaded machine the wall-time speed-up "
-               "against it comes out too high; the CPU-based one divides the 1-thread *CPU* "
-               "time (what an idle core takes) by the 2-thread wall time, which errs the other "
-               "way. *cores busy*: CPU time / wall time of the 2-thread job.\n")
+               "loads of the shared machine, which scatters the pairs. "
+               + ("Against the 1-thread phase: its job of this method also ran alone, but "
+                  "minutes before the 2-thread job. "
+                  if dv0 in alone else
+                  "The 1-thread phase ran two jobs at a time (`--jobs`), so on a loaded machine "
+                  "the wall-time speed-up against it comes out too high. ")
+               + "The CPU-based speed-up divides the 1-thread *CPU* time (what an idle core "
+               "takes) by the 2-thread wall time, which errs low. *cores busy*: CPU time / wall "
+               "time of the 2-thread job.\n")
     out.append("| sequence | frames timed | 2 thr ms | 1 thr alone ms | speed-up | pairs "
                f"| >= {TARGET_SPEEDUP:g} | 1 thr ms (CPU) in the 1-thread phase "
                f"| speed-up wall / CPU-based | >= {TARGET_SPEEDUP:g} wall / CPU-based "

@@ -66,6 +66,12 @@ TARGET_MULTITHREAD_METHODS: Tuple[str, ...] = tuple(
 #: before them, for the thread-scaling target of the report.
 SCALING_BASELINE_METHODS: Tuple[str, ...] = ("densevo_photo_l0",)
 
+#: Methods whose 1-thread jobs run alone rather than beside another job: the rows that the
+#: report's speed targets (a) and (b) divide. Beside another job a row shares the cores (with
+#: the host's other work), the caches and the memory bandwidth with whichever job runs next to
+#: it: OpenCV RGB on synth_dynamic once took 111.7 ms per frame of wall time for 60.2 ms of CPU.
+ALONE_METHODS: Tuple[str, ...] = ("densevo_photo_l0", "densevo_photo_l1", "opencv_rgb")
+
 #: Frames of the rendered sequence the memory run replays (stored once as raw arrays, 1.5 MB
 #: each at 640x480): 30 frames ping-pong 1000 steps with a reversal every 29 frames.
 MEMORY_SOURCE_FRAMES = 30
@@ -103,6 +109,23 @@ def _vm_hwm_mb() -> Optional[float]:
     return None
 
 
+def _checked_method(spec: dict, threads: int, result: dict) -> tuple:
+    """``(adapter, message)``: a new adapter of ``spec['method']`` set to ``threads`` threads,
+    after another instance has passed the pose-convention check on the check pair
+    (``peers.self_check``); the adapter is None when the check failed. Stores the method's
+    versions in ``result``."""
+    checker = peers.create(spec["method"])
+    checker.set_threads(threads)
+    result["versions"] = checker.versions()
+    passed, message = peers.self_check(checker, peers.load_check_pair(spec["check_pair"]))
+    del checker
+    if not passed:
+        return None, message
+    method = peers.create(spec["method"])
+    method.set_threads(threads)
+    return method, message
+
+
 def run_worker(spec_path: str) -> int:
     """Run one job described by the JSON file ``spec_path``; writes ``spec['output']``."""
     spec = json.loads(Path(spec_path).read_text())
@@ -115,26 +138,20 @@ def run_worker(spec_path: str) -> int:
         tmp.write_text(json.dumps(result))
         os.replace(tmp, out_path)
 
-    if spec.get("interleave"):
-        return _run_interleaved(spec, result, write)
     try:
+        if spec.get("interleave"):
+            _run_interleaved(spec, result)
+            write()
+            return 0
         from densevo import io
 
         seq_info = sequences.BenchSequence.from_json(spec["sequence"])
         threads = int(spec["threads"])
-        checker = peers.create(spec["method"])
-        checker.set_threads(threads)
-        result["versions"] = checker.versions()
-        passed, message = peers.self_check(checker, peers.load_check_pair(spec["check_pair"]))
-        result["self_check"] = message
-        del checker
-        if not passed:
+        method, result["self_check"] = _checked_method(spec, threads, result)
+        if method is None:
             result["status"] = "self_check_failed"
             write()
             return 0
-
-        method = peers.create(spec["method"])
-        method.set_threads(threads)
         sequential = hasattr(method, "track")
         seq = io.load_sequence(seq_info.folder)
         n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
@@ -201,7 +218,7 @@ def run_worker(spec_path: str) -> int:
     return 0
 
 
-def _run_interleaved(spec: dict, result: dict, write) -> int:
+def _run_interleaved(spec: dict, result: dict) -> None:
     """The thread-scaling measurement: one method with each thread count of
     ``spec['interleave']``, frame by frame in one process.
 
@@ -216,93 +233,77 @@ def _run_interleaved(spec: dict, result: dict, write) -> int:
     counts' calls run, well within the pool's spin time, as frames of a 30 Hz stream come. Per
     count: the per-frame preparation and alignment times (wall and process CPU) pooled over the
     ``spec['passes']`` passes, and the chained poses of the last pass, to check that the thread
-    count does not change the result.
+    count does not change the result. Fills ``result``; errors propagate to
+    :func:`run_worker`, which records them.
     """
-    try:
-        from densevo import io
+    from densevo import io
 
-        seq_info = sequences.BenchSequence.from_json(spec["sequence"])
-        counts = [int(t) for t in spec["interleave"]]
-        methods = {}
-        messages = []
-        for t in counts:
-            checker = peers.create(spec["method"])
-            checker.set_threads(t)
-            result["versions"] = checker.versions()
-            passed, message = peers.self_check(checker,
-                                               peers.load_check_pair(spec["check_pair"]))
-            messages.append(f"{t} thr: {message}")
-            if not passed:
-                result["status"] = "self_check_failed"
-                result["self_check"] = "; ".join(messages)
-                write()
-                return 0
-            method = peers.create(spec["method"])
-            method.set_threads(t)
-            methods[t] = method
+    seq_info = sequences.BenchSequence.from_json(spec["sequence"])
+    counts = [int(t) for t in spec["interleave"]]
+    methods = {}
+    messages = []
+    for t in counts:
+        method, message = _checked_method(spec, t, result)
+        messages.append(f"{t} thr: {message}")
         result["self_check"] = "; ".join(messages)
-        seq = io.load_sequence(seq_info.folder)
-        n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
-        fx, fy, cx, cy, w, h = seq_info.camera
-        camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
-        scale = float(seq_info.depth_scale)
-        timing = {t: {"prep_ms": [], "align_ms": [], "prep_cpu_ms": [], "align_cpu_ms": [],
-                      "failures": 0} for t in counts}
-        cpu, clock = time.process_time, time.perf_counter
-        passes = max(1, int(spec.get("passes", 1)))
-        last_poses: Dict[int, list] = {}
-        buffers: Dict[tuple, tuple] = {}
-        for p in range(passes):
-            decoded = [seq.read_frame(i) for i in range(n)]
-            order = counts if p % 2 == 0 else counts[::-1]
-            prev: Dict[int, object] = {}
-            T_world = {t: np.eye(4) for t in counts}
-            poses: Dict[int, list] = {t: [] for t in counts}
-            for i in range(n):
-                rgb, depth = decoded[i]
-                for t in order:
-                    # Two buffers per count, used in turn: a frame may keep its input, and the
-                    # previous frame is still the reference.
-                    key = (t, i % 2)
-                    if key not in buffers or buffers[key][0].shape != rgb.shape:
-                        buffers[key] = (np.empty_like(rgb), np.empty_like(depth))
-                    rgb_t, depth_t = buffers[key]
-                    np.copyto(rgb_t, rgb)
-                    np.copyto(depth_t, depth)
-                    method, rec = methods[t], timing[t]
-                    c0, t0 = cpu(), clock()
-                    frame = method.prepare(rgb_t, depth_t, camera, scale)
-                    t1, c1 = clock(), cpu()
-                    if t in prev:
-                        T_cur_ref, ok = method.align(prev[t], frame, np.eye(4))
-                        t2, c2 = clock(), cpu()
-                        rec["prep_ms"].append(1000.0 * (t1 - t0))
-                        rec["prep_cpu_ms"].append(1000.0 * (c1 - c0))
-                        rec["align_ms"].append(1000.0 * (t2 - t1))
-                        rec["align_cpu_ms"].append(1000.0 * (c2 - c1))
-                        if not ok:
-                            rec["failures"] += 1
-                            T_cur_ref = np.eye(4)
-                        T_world[t] = T_world[t] @ np.linalg.inv(T_cur_ref)
-                    poses[t].append(np.asarray(T_world[t], dtype=np.float64).ravel().tolist())
-                    prev[t] = frame
-            last_poses = poses
-        ref = np.asarray(last_poses[counts[0]])
-        result.update({
-            "status": "ok", "frames": n, "passes": passes, "interleave": counts,
-            "per_threads": {str(t): timing[t] for t in counts},
-            "max_pose_difference": {str(t): float(np.max(np.abs(np.asarray(last_poses[t]) - ref)))
-                                    for t in counts[1:]},
-            "hwm_mb": _vm_hwm_mb(),
-        })
-    except Exception as exc:  # reported in the results, the benchmark goes on with other jobs
-        import traceback
-
-        result["status"] = "error"
-        result["message"] = f"{type(exc).__name__}: {exc}"
-        result["traceback"] = traceback.format_exc()[-4000:]
-    write()
-    return 0
+        if method is None:
+            result["status"] = "self_check_failed"
+            return
+        methods[t] = method
+    seq = io.load_sequence(seq_info.folder)
+    n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
+    fx, fy, cx, cy, w, h = seq_info.camera
+    camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
+    scale = float(seq_info.depth_scale)
+    timing = {t: {"prep_ms": [], "align_ms": [], "prep_cpu_ms": [], "align_cpu_ms": [],
+                  "failures": 0} for t in counts}
+    cpu, clock = time.process_time, time.perf_counter
+    passes = max(1, int(spec.get("passes", 1)))
+    last_poses: Dict[int, list] = {}
+    buffers: Dict[tuple, tuple] = {}
+    for p in range(passes):
+        decoded = [seq.read_frame(i) for i in range(n)]
+        order = counts if p % 2 == 0 else counts[::-1]
+        prev: Dict[int, object] = {}
+        T_world = {t: np.eye(4) for t in counts}
+        poses: Dict[int, list] = {t: [] for t in counts}
+        for i in range(n):
+            rgb, depth = decoded[i]
+            for t in order:
+                # Two buffers per count, used in turn: a frame may keep its input, and the
+                # previous frame is still the reference.
+                key = (t, i % 2)
+                if key not in buffers or buffers[key][0].shape != rgb.shape:
+                    buffers[key] = (np.empty_like(rgb), np.empty_like(depth))
+                rgb_t, depth_t = buffers[key]
+                np.copyto(rgb_t, rgb)
+                np.copyto(depth_t, depth)
+                method, rec = methods[t], timing[t]
+                c0, t0 = cpu(), clock()
+                frame = method.prepare(rgb_t, depth_t, camera, scale)
+                t1, c1 = clock(), cpu()
+                if t in prev:
+                    T_cur_ref, ok = method.align(prev[t], frame, np.eye(4))
+                    t2, c2 = clock(), cpu()
+                    rec["prep_ms"].append(1000.0 * (t1 - t0))
+                    rec["prep_cpu_ms"].append(1000.0 * (c1 - c0))
+                    rec["align_ms"].append(1000.0 * (t2 - t1))
+                    rec["align_cpu_ms"].append(1000.0 * (c2 - c1))
+                    if not ok:
+                        rec["failures"] += 1
+                        T_cur_ref = np.eye(4)
+                    T_world[t] = T_world[t] @ np.linalg.inv(T_cur_ref)
+                poses[t].append(np.asarray(T_world[t], dtype=np.float64).ravel().tolist())
+                prev[t] = frame
+        last_poses = poses
+    ref = np.asarray(last_poses[counts[0]])
+    result.update({
+        "status": "ok", "frames": n, "passes": passes, "interleave": counts,
+        "per_threads": {str(t): timing[t] for t in counts},
+        "max_pose_difference": {str(t): float(np.max(np.abs(np.asarray(last_poses[t]) - ref)))
+                                for t in counts[1:]},
+        "hwm_mb": _vm_hwm_mb(),
+    })
 
 
 def _vm_rss_mb() -> Optional[float]:
@@ -806,7 +807,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="length of the memory run's stream")
     p.add_argument("--jobs", type=int, default=2,
                    help="1-thread runs executed at the same time (one per core); runs with more "
-                        "threads always run alone")
+                        "threads, and the 1-thread runs of the speed targets' methods "
+                        f"{list(ALONE_METHODS)}, always run alone")
     p.add_argument("--motion-model", choices=["identity", "constant"], default="identity",
                    help="initial guess of each pairwise alignment: identity, or the previous "
                         "frame's motion (ignored by methods without an initial guess)")
@@ -953,12 +955,22 @@ def main(argv=None) -> int:
                     continue
                 specs.append(spec)
         parallel = max(1, args.jobs) if threads == 1 else 1
+        groups = [(specs, parallel)]
         if parallel > 1:
-            specs = longest_first(specs, previous)
-        log(f"{len(specs)} runs with {threads} thread(s), {parallel} at a time"
+            shared = longest_first([sp for sp in specs if sp["method"] not in ALONE_METHODS],
+                                   previous)
+            alone = [sp for sp in specs if sp["method"] in ALONE_METHODS]
+            groups = [(shared, parallel), (alone, 1)]
+            specs = shared + alone
+        log(f"{len(specs)} runs with {threads} thread(s)"
             + (f", first {max_frames} frames" if max_frames else "") + " ...")
         t0 = time.perf_counter()
-        for spec, res in zip(specs, run_jobs(specs, work, parallel, args.timeout, log)):
+        done: List[dict] = []
+        for group, at_once in groups:
+            if group:
+                log(f" {len(group)} of them {at_once} at a time ...")
+                done += run_jobs(group, work, at_once, args.timeout, log)
+        for spec, res in zip(specs, done):
             if spec.get("interleave"):
                 interleaved.append(res)
             elif spec.get("baseline"):
@@ -1024,6 +1036,8 @@ def main(argv=None) -> int:
     run_info = {k: data[k] for k in ("started_utc", "load_average_start", "load_average_end",
                                      "arguments", "densevo_build")}
     run_info["methods"] = methods
+    run_info["alone_methods"] = (list(methods) if args.jobs <= 1
+                                 else [m for m in methods if m in ALONE_METHODS])
     run_info["phase_seconds"] = phase_seconds
     run_info["seconds_preparing_sequences"] = data["seconds_preparing_sequences"]
     run_info["sequence_names"] = [s.name for s in seqs]

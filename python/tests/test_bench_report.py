@@ -214,3 +214,19 @@ def test_interleaved_scaling_decides_the_target(report):
     data["scaling_interleaved"] = [interleaved_row("A", [(1, 11)] * 4, [(1, 7)] * 4, passes=2,
                                                    run=1)]
     assert "il_speedup" not in report.compute_targets(report.validate_rows(data)[0])["threads"][0]
+
+
+def test_the_report_says_which_jobs_ran_alone(report):
+    data = results_dict()
+    assert "ran alone, one at a time" not in report._targets(report.validate_rows(data)[0])
+    data["runs"][0]["alone_methods"] = ["densevo_photo_l0", "opencv_rgb"]
+    text = report._targets(report.validate_rows(data)[0])
+    assert ("The 1-thread jobs of `densevo_photo_l0`, `opencv_rgb` ran alone, one at a time; the "
+            "other 1-thread jobs ran two at a time") in text
+    assert "its job of this method also ran alone" in text
+    # A method that ran alone in one run but not in the other does not count.
+    data["runs"].append({"arguments": {"timing_frames": 3}, "alone_methods": ["opencv_rgb"]})
+    assert report._alone(data) == ["opencv_rgb"]
+    data["runs"][1]["alone_methods"] = data["runs"][0]["alone_methods"] = sorted(
+        {r["method"] for r in data["results"]})
+    assert "Every 1-thread job ran alone" in report._targets(report.validate_rows(data)[0])
