@@ -9,6 +9,11 @@
 #include <thread>
 #include <vector>
 
+#if defined(__unix__) || defined(__APPLE__)
+#include <sys/wait.h>
+#include <unistd.h>
+#endif
+
 using namespace densevo;
 
 TEST(ThreadPool, EveryChunkRunsExactlyOnce) {
@@ -95,3 +100,33 @@ TEST(ThreadPool, LocalPoolsAreKeptPerSize) {
     EXPECT_EQ(ThreadPool::constructed() - before, 6);
   }).join();
 }
+
+#if defined(__unix__) || defined(__APPLE__)
+TEST(ThreadPool, ForkedChildMakesNewWorkers) {
+  // A child forked after the pools were made has none of their workers; it must make new
+  // ones rather than wait for the old ones forever. A hanging child is killed by the alarm.
+  std::atomic<int> calls{0};
+  parallelFor(2, 8, [&](int) { calls.fetch_add(1); });
+  parallelFor(3, 8, [&](int) { calls.fetch_add(1); });
+  ASSERT_EQ(calls.load(), 16);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    alarm(20);
+    std::atomic<int> child_calls{0};
+    for (int rep = 0; rep < 3; ++rep) {
+      parallelFor(2, 8, [&](int) { child_calls.fetch_add(1); });
+      parallelFor(3, 8, [&](int) { child_calls.fetch_add(1); });
+    }
+    _exit(child_calls.load() == 48 ? 0 : 1);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status)) << "the child hung or crashed (signal "
+                                 << (WIFSIGNALED(status) ? WTERMSIG(status) : 0) << ")";
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  // The parent's own pools still work.
+  parallelFor(2, 8, [&](int) { calls.fetch_add(1); });
+  EXPECT_EQ(calls.load(), 24);
+}
+#endif

@@ -4,6 +4,8 @@ moving object), covariance consistency (NEES), and relative motion on real TUM d
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 from pathlib import Path
 
@@ -290,6 +292,29 @@ def test_threads_give_the_same_results_as_sequential_calls():
         t.join()
     for i, T in enumerate(out):
         np.testing.assert_array_equal(T, sequential[i % len(frames)])
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_forked_child_aligns_with_threads():
+    # Python's multiprocessing forks on Linux: a child must not wait for the worker threads of
+    # the pools the parent made (it has none of them). A hanging child is killed by its alarm.
+    a, b = frames_of(synth.render_pair(np.array(MOTIONS["combined"]), noise=True, seed=4,
+                                       camera=synth.Camera.default(320, 240)))
+    options = densevo.AlignOptions(threads=2)
+    expected = densevo.align(a, b, options).T_cur_ref  # the parent's pool of 2 exists now
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child reports through its exit code
+        code = 1
+        try:
+            signal.alarm(30)
+            same = np.array_equal(densevo.align(a, b, options).T_cur_ref, expected)
+            code = 0 if same else 2
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status), f"the child hung or crashed (status {status})"
+    assert os.WEXITSTATUS(status) == 0
+    np.testing.assert_array_equal(densevo.align(a, b, options).T_cur_ref, expected)
 
 
 # --------------------------------------------------------------------------- real data

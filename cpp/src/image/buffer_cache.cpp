@@ -6,6 +6,7 @@
 #include <new>
 
 #if defined(__unix__) || defined(__APPLE__)
+#include <pthread.h>
 #include <sys/mman.h>
 #define DENSEVO_BUFFER_MMAP 1
 #endif
@@ -38,9 +39,17 @@ struct Cache {
 };
 
 /// Never destroyed: frames may be freed during static destruction, after any cache object
-/// would be gone. Cached blocks stay reachable through it.
+/// would be gone. Cached blocks stay reachable through it. Its mutex is held across fork()
+/// (pthread_atfork), so that a child forked while another thread was inside the cache does
+/// not find the mutex locked by a thread it does not have.
 Cache& cache() {
-  static Cache* c = new Cache;
+  static Cache* c = [] {
+    Cache* made = new Cache;
+#if DENSEVO_BUFFER_MMAP
+    pthread_atfork([] { cache().m.lock(); }, [] { cache().m.unlock(); }, [] { cache().m.unlock(); });
+#endif
+    return made;
+  }();
   return *c;
 }
 

@@ -22,13 +22,19 @@
 #include <thread>
 #include <vector>
 
+#if defined(__unix__) || defined(__APPLE__)
+#include <pthread.h>
+#define DENSEVO_POOL_ATFORK 1
+#endif
+
 namespace densevo {
 
 class ThreadPool {
  public:
   /// `threads` in total, the calling thread included (so threads - 1 workers).
   explicit ThreadPool(int threads)
-      : shares_(static_cast<std::size_t>(std::max(threads, 1))), spin_us_(spinMicroseconds()) {
+      : shares_(static_cast<std::size_t>(std::max(threads, 1))), spin_us_(spinMicroseconds()),
+        fork_generation_(forkGeneration()) {
     created().fetch_add(1, std::memory_order_relaxed);
     for (int i = 1; i < threads; ++i) workers_.emplace_back([this, i] { workerLoop(i); });
   }
@@ -74,8 +80,18 @@ class ThreadPool {
   /// counts (frames built with one, aligned with another; or timing 1 against 2 threads) does
   /// not start and stop threads at every switch; the least recently used size is dropped
   /// beyond that. Not for use from inside a job of the same pool.
+  ///
+  /// After fork() the child has none of the pools' workers: pools made before the fork are
+  /// abandoned there (neither used nor destroyed, since destroying one would join threads that
+  /// do not exist) and new ones are made, so that a forked child (Python's multiprocessing)
+  /// does not wait forever for a worker.
   static ThreadPool& local(int threads) {
     thread_local std::vector<std::unique_ptr<ThreadPool>> pools;  // most recently used first
+    const unsigned generation = forkGeneration();
+    if (!pools.empty() && pools.front()->fork_generation_ != generation) {
+      for (auto& p : pools) p.release();  // abandoned: see above
+      pools.clear();
+    }
     for (std::size_t i = 0; i < pools.size(); ++i) {
       if (pools[i]->threads() == threads) {
         std::rotate(pools.begin(), pools.begin() + static_cast<std::ptrdiff_t>(i),
@@ -178,6 +194,19 @@ class ThreadPool {
     }
   }
 
+  /// How many times this process or its ancestors have forked since the first pool was made
+  /// (a pthread_atfork child handler counts them).
+  static unsigned forkGeneration() {
+    static std::atomic<unsigned>& count = [] () -> std::atomic<unsigned>& {
+      static std::atomic<unsigned> n{0};
+#if DENSEVO_POOL_ATFORK
+      pthread_atfork(nullptr, nullptr, [] { n.fetch_add(1, std::memory_order_relaxed); });
+#endif
+      return n;
+    }();
+    return count.load(std::memory_order_relaxed);
+  }
+
   static std::atomic<long>& created() {
     static std::atomic<long> n{0};
     return n;
@@ -192,6 +221,7 @@ class ThreadPool {
   bool stop_ = false;
   std::atomic<std::uint64_t> generation_{0};
   long spin_us_;
+  unsigned fork_generation_;  // forkGeneration() when the pool was made
 };
 
 /// Calls f(k) for k in [0, n): serially when threads <= 1 or n <= 1, otherwise on the calling
