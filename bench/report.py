@@ -308,13 +308,16 @@ def _summary(data: dict) -> str:
     return "\n".join(lines) if lines else "_No results._"
 
 
-def _per_frame(r: dict, cpu: bool = False) -> np.ndarray:
-    """Time of each frame 1..N-1 (preparation + alignment) of one job, in ms, in frame order."""
+def _per_frame(r: dict, cpu: bool = False, first: int = 1) -> np.ndarray:
+    """Time of each aligned frame (preparation + alignment) of one job, in ms, in frame order.
+    ``prep[first + k]`` belongs with ``align[k]``: a job's lists start with the preparation of
+    frame 0, which is not aligned (``first`` 1); an interleaved run's lists hold the aligned
+    frames only (``first`` 0)."""
     prep = np.asarray(r.get("prep_cpu_ms" if cpu else "prep_ms") or [], dtype=np.float64)
     align = np.asarray(r.get("align_cpu_ms" if cpu else "align_ms") or [], dtype=np.float64)
-    if align.size == 0 or prep.size < align.size + 1:
+    if align.size == 0 or prep.size < align.size + first:
         return np.zeros(0)
-    return prep[1:1 + align.size] + align
+    return prep[first:first + align.size] + align
 
 
 def _expected_frames(data: dict, r: dict, seq_frames: int) -> int:
@@ -550,7 +553,7 @@ def _interleaved(data: dict, method: str, seq: str, threads: int, many: dict) ->
         one, multi = per.get("1"), per.get(str(threads))
         if one is None or multi is None:
             continue
-        t1, tn = _per_frame_pooled(one), _per_frame_pooled(multi)
+        t1, tn = _per_frame(one, first=0), _per_frame(multi, first=0)
         if not t1.size or t1.size != tn.size:
             continue
         passes = max(1, int(r.get("passes", 1)))
@@ -561,19 +564,11 @@ def _interleaved(data: dict, method: str, seq: str, threads: int, many: dict) ->
                "il_pose_diff": (r.get("max_pose_difference") or {}).get(str(threads))}
         out["il_speedup"] = out["il_ms_1"] / out["il_ms_n"] if out["il_ms_n"] > 0 else math.nan
         out["il_pass"] = bool(out["il_speedup"] >= TARGET_SPEEDUP)
-        cpu_n = _per_frame_pooled(multi, cpu=True)
+        cpu_n = _per_frame(multi, cpu=True, first=0)
         if cpu_n.size == tn.size and float(np.sum(tn)) > 0:
             out["il_cores_busy"] = float(np.sum(cpu_n) / np.sum(tn))
         return out
     return None
-
-
-def _per_frame_pooled(v: dict, cpu: bool = False) -> np.ndarray:
-    """Preparation + alignment time of each aligned frame of one thread count of an
-    interleaved run (every pass's frames 1..N-1, in order), in ms."""
-    prep = np.asarray(v.get("prep_cpu_ms" if cpu else "prep_ms") or [], dtype=np.float64)
-    align = np.asarray(v.get("align_cpu_ms" if cpu else "align_ms") or [], dtype=np.float64)
-    return prep + align if prep.size == align.size else np.zeros(0)
 
 
 def _scaling_pairs(data: dict, method: str, seq: str, threads: int, many: dict) -> List[tuple]:
@@ -744,10 +739,13 @@ def _targets(data: dict) -> str:
                f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time, preparation + alignment "
                "per frame). The verdict is the *interleaved* measurement: one process tracks "
                "the first frames of the sequence with 1 and with 2 threads at once, frame by "
-               "frame (each frame is decoded once, then prepared and aligned by each thread "
-               "count, taking turns in an order that alternates per frame), over several passes "
-               "(`--scaling-repeats`). Both thread counts are timed at the same moments, so a "
-               "change in the machine's load hits both alike. *speed-up*: median 1-thread time "
+               "frame, over several passes (`--scaling-repeats`). Each pass decodes its frames "
+               "first; for each frame each thread count copies the decoded arrays into its own "
+               "buffer (untimed, so the call starts with input its thread has just written, as "
+               "after a decode), then prepares the frame and aligns it to its own previous one; "
+               "the order of the two is reversed from pass to pass. Both thread counts are "
+               "timed within milliseconds of each other, so a change in the machine's load "
+               "hits both alike. *speed-up*: median 1-thread time "
                "/ median 2-thread time over all passes' frames; *per pass*: the same ratio per "
                "pass; *pose diff*: largest difference between the two thread counts' chained "
                "poses (0 = bit-identical results); *cores busy*: CPU time / wall time of the "

@@ -17,8 +17,9 @@ process tracks those frames with 1 and with 2 threads at once, frame by frame, o
 ``--scaling-repeats`` passes, so that both thread counts are timed at the same moments
 (``_run_interleaved``). For comparison, a 1-thread job over the same frames also runs alone
 just before the 2-thread job, that pair ``--scaling-repeats`` times, alternating (a single
-pair of 30-frame jobs lasts about a second, less than the machine's load swings). A memory run (its own process) tracks a 1000-frame ping-pong stream
-with ``densevo.odometry.run_sequence`` and samples VmRSS every 50 frames.
+pair of 30-frame jobs lasts about a second, less than the machine's load swings). A memory
+run (its own process) tracks a 1000-frame ping-pong stream with
+``densevo.odometry.run_sequence`` and samples VmRSS every 50 frames.
 
 Results go to ``<work>/results.json``; the report (``docs/benchmarks.md``) and the plot
 (``docs/benchmarks.png``) are generated from it by ``bench/report.py``. See bench/README.md.
@@ -51,6 +52,7 @@ for _p in (str(PYTHON_DIR), str(BENCH_DIR)):
     sys.path.insert(0, _p)
 
 import peers  # noqa: E402
+import report  # noqa: E402
 import sequences  # noqa: E402
 
 DEFAULT_WORK = Path("/tmp/densevo-bench")
@@ -70,7 +72,7 @@ SCALING_BASELINE_METHODS: Tuple[str, ...] = ("densevo_photo_l0",)
 #: report's speed targets (a) and (b) divide. Beside another job a row shares the cores (with
 #: the host's other work), the caches and the memory bandwidth with whichever job runs next to
 #: it: OpenCV RGB on synth_dynamic once took 111.7 ms per frame of wall time for 60.2 ms of CPU.
-ALONE_METHODS: Tuple[str, ...] = ("densevo_photo_l0", "densevo_photo_l1", "opencv_rgb")
+ALONE_METHODS: Tuple[str, ...] = tuple(dict.fromkeys(report.TARGET_L0[:2] + report.TARGET_L1[:2]))
 
 #: Frames of the rendered sequence the memory run replays (stored once as raw arrays, 1.5 MB
 #: each at 640x480): 30 frames ping-pong 1000 steps with a reversal every 29 frames.
@@ -126,6 +128,36 @@ def _checked_method(spec: dict, threads: int, result: dict) -> tuple:
     return method, message
 
 
+def _job_input(spec: dict) -> tuple:
+    """``(sequence, frames to track, io.CameraSpec, depth scale)`` of a job: the first
+    ``spec['max_frames']`` frames (all when None) of its sequence."""
+    from densevo import io
+
+    seq_info = sequences.BenchSequence.from_json(spec["sequence"])
+    seq = io.load_sequence(seq_info.folder)
+    n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
+    fx, fy, cx, cy, w, h = seq_info.camera
+    camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
+    return seq, n, camera, float(seq_info.depth_scale)
+
+
+def _timed(fn, *args):
+    """``(fn(*args), wall ms, process CPU ms)``: ``time.perf_counter`` and
+    ``time.process_time`` around the call (CPU time of all the process's threads)."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    value = fn(*args)
+    t1, c1 = time.perf_counter(), time.process_time()
+    return value, 1000.0 * (t1 - t0), 1000.0 * (c1 - c0)
+
+
+def _chained(T_world: np.ndarray, T_cur_ref: np.ndarray, ok: bool) -> tuple:
+    """``(T_world of the current frame, the motion used)`` after one frame-to-frame alignment.
+    A failed alignment contributes no motion (the method itself says its estimate is unusable);
+    it is counted in the failures column."""
+    step = np.asarray(T_cur_ref) if ok else np.eye(4)
+    return T_world @ np.linalg.inv(step), step
+
+
 def run_worker(spec_path: str) -> int:
     """Run one job described by the JSON file ``spec_path``; writes ``spec['output']``."""
     spec = json.loads(Path(spec_path).read_text())
@@ -143,9 +175,6 @@ def run_worker(spec_path: str) -> int:
             _run_interleaved(spec, result)
             write()
             return 0
-        from densevo import io
-
-        seq_info = sequences.BenchSequence.from_json(spec["sequence"])
         threads = int(spec["threads"])
         method, result["self_check"] = _checked_method(spec, threads, result)
         if method is None:
@@ -153,17 +182,12 @@ def run_worker(spec_path: str) -> int:
             write()
             return 0
         sequential = hasattr(method, "track")
-        seq = io.load_sequence(seq_info.folder)
-        n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
-        fx, fy, cx, cy, w, h = seq_info.camera
-        camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
-        scale = float(seq_info.depth_scale)
+        seq, n, camera, scale = _job_input(spec)
         constant_velocity = spec.get("motion_model") == "constant"
         result["hwm_before_mb"] = _vm_hwm_mb()
 
         stamps, poses, prep_ms, align_ms, oks, statuses = [], [], [], [], [], []
         prep_cpu_ms, align_cpu_ms = [], []
-        cpu = time.process_time
         T_world = np.eye(4)
         velocity = np.eye(4)
         prev = None
@@ -171,32 +195,23 @@ def run_worker(spec_path: str) -> int:
         t_start = clock()
         for i in range(n):
             rgb, depth = seq.read_frame(i)
-            c0, t0 = cpu(), clock()
-            frame = method.prepare(rgb, depth, camera, scale)
-            t1, c1 = clock(), cpu()
-            prep_ms.append(1000.0 * (t1 - t0))
-            prep_cpu_ms.append(1000.0 * (c1 - c0))
+            frame, ms, cpu_ms = _timed(method.prepare, rgb, depth, camera, scale)
+            prep_ms.append(ms)
+            prep_cpu_ms.append(cpu_ms)
+            aligned = False
             if sequential:
-                T_world, ok = method.track(frame, float(seq.timestamps[i]))
-                t2, c2 = clock(), cpu()
-                if i > 0:
-                    align_ms.append(1000.0 * (t2 - t1))
-                    align_cpu_ms.append(1000.0 * (c2 - c1))
-                    oks.append(bool(ok))
-                    statuses.append(method.last_status)
+                (T_world, ok), ms, cpu_ms = _timed(method.track, frame, float(seq.timestamps[i]))
+                aligned = i > 0
             elif prev is not None:
-                T_cur_ref, ok = method.align(prev, frame, velocity if constant_velocity else np.eye(4))
-                t2, c2 = clock(), cpu()
-                align_ms.append(1000.0 * (t2 - t1))
-                align_cpu_ms.append(1000.0 * (c2 - c1))
+                (T_cur_ref, ok), ms, cpu_ms = _timed(
+                    method.align, prev, frame, velocity if constant_velocity else np.eye(4))
+                T_world, velocity = _chained(T_world, T_cur_ref, ok)
+                aligned = True
+            if aligned:
+                align_ms.append(ms)
+                align_cpu_ms.append(cpu_ms)
                 oks.append(bool(ok))
                 statuses.append(method.last_status)
-                if not ok:
-                    # A failed alignment contributes no motion (the method itself says its
-                    # estimate is unusable); it is counted in the failures column.
-                    T_cur_ref = np.eye(4)
-                velocity = T_cur_ref
-                T_world = T_world @ np.linalg.inv(T_cur_ref)
             stamps.append(float(seq.timestamps[i]))
             poses.append(np.asarray(T_world, dtype=np.float64).ravel().tolist())
             prev = frame
@@ -236,9 +251,6 @@ def _run_interleaved(spec: dict, result: dict) -> None:
     count does not change the result. Fills ``result``; errors propagate to
     :func:`run_worker`, which records them.
     """
-    from densevo import io
-
-    seq_info = sequences.BenchSequence.from_json(spec["sequence"])
     counts = [int(t) for t in spec["interleave"]]
     methods = {}
     messages = []
@@ -250,14 +262,9 @@ def _run_interleaved(spec: dict, result: dict) -> None:
             result["status"] = "self_check_failed"
             return
         methods[t] = method
-    seq = io.load_sequence(seq_info.folder)
-    n = len(seq) if spec.get("max_frames") is None else min(len(seq), int(spec["max_frames"]))
-    fx, fy, cx, cy, w, h = seq_info.camera
-    camera = io.CameraSpec(fx, fy, cx, cy, int(w), int(h), distortion=seq_info.distortion)
-    scale = float(seq_info.depth_scale)
+    seq, n, camera, scale = _job_input(spec)
     timing = {t: {"prep_ms": [], "align_ms": [], "prep_cpu_ms": [], "align_cpu_ms": [],
                   "failures": 0} for t in counts}
-    cpu, clock = time.process_time, time.perf_counter
     passes = max(1, int(spec.get("passes", 1)))
     last_poses: Dict[int, list] = {}
     buffers: Dict[tuple, tuple] = {}
@@ -279,20 +286,15 @@ def _run_interleaved(spec: dict, result: dict) -> None:
                 np.copyto(rgb_t, rgb)
                 np.copyto(depth_t, depth)
                 method, rec = methods[t], timing[t]
-                c0, t0 = cpu(), clock()
-                frame = method.prepare(rgb_t, depth_t, camera, scale)
-                t1, c1 = clock(), cpu()
+                frame, prep, prep_cpu = _timed(method.prepare, rgb_t, depth_t, camera, scale)
                 if t in prev:
-                    T_cur_ref, ok = method.align(prev[t], frame, np.eye(4))
-                    t2, c2 = clock(), cpu()
-                    rec["prep_ms"].append(1000.0 * (t1 - t0))
-                    rec["prep_cpu_ms"].append(1000.0 * (c1 - c0))
-                    rec["align_ms"].append(1000.0 * (t2 - t1))
-                    rec["align_cpu_ms"].append(1000.0 * (c2 - c1))
-                    if not ok:
-                        rec["failures"] += 1
-                        T_cur_ref = np.eye(4)
-                    T_world[t] = T_world[t] @ np.linalg.inv(T_cur_ref)
+                    (T_cur_ref, ok), ms, cpu_ms = _timed(method.align, prev[t], frame, np.eye(4))
+                    rec["prep_ms"].append(prep)
+                    rec["prep_cpu_ms"].append(prep_cpu)
+                    rec["align_ms"].append(ms)
+                    rec["align_cpu_ms"].append(cpu_ms)
+                    rec["failures"] += 0 if ok else 1
+                    T_world[t], _ = _chained(T_world[t], T_cur_ref, ok)
                 poses[t].append(np.asarray(T_world[t], dtype=np.float64).ravel().tolist())
                 prev[t] = frame
         last_poses = poses
@@ -858,8 +860,6 @@ def main(argv=None) -> int:
         return run_worker(args.worker)
     if args.memory_worker:
         return run_memory_worker(args.memory_worker)
-    import report
-
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
     results_path = work / "results.json"

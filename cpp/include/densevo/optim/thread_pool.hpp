@@ -197,14 +197,13 @@ class ThreadPool {
   /// How many times this process or its ancestors have forked since the first pool was made
   /// (a pthread_atfork child handler counts them).
   static unsigned forkGeneration() {
-    static std::atomic<unsigned>& count = [] () -> std::atomic<unsigned>& {
-      static std::atomic<unsigned> n{0};
+    static std::atomic<unsigned> forks{0};
 #if DENSEVO_POOL_ATFORK
-      pthread_atfork(nullptr, nullptr, [] { n.fetch_add(1, std::memory_order_relaxed); });
+    static const int registered =
+        pthread_atfork(nullptr, nullptr, [] { forks.fetch_add(1, std::memory_order_relaxed); });
+    (void)registered;
 #endif
-      return n;
-    }();
-    return count.load(std::memory_order_relaxed);
+    return forks.load(std::memory_order_relaxed);
   }
 
   static std::atomic<long>& created() {
