@@ -3,6 +3,9 @@
 #include "densevo/optim/kernels.hpp"
 #include "densevo/optim/thread_pool.hpp"
 
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
@@ -109,6 +112,58 @@ void AlignOptions::validate() const {
 // ---------------------------------------------------------------------------------------------
 
 namespace {
+
+/// Scores of [b, e) into 8-float slots: slot s = (slot_of ? slot_of[i] : i) of residual i gets
+/// (wr[i] J_0[i], ..., wr[i] J_5[i], 0, 0), and index[v_p w + u_p] = s for its point p =
+/// point[i]. Returns the first i not done: with AVX2, eight residuals at a time are multiplied
+/// as six 8-wide rows and transposed into eight slots (each one 32-byte store); the caller does
+/// the rest. The products are the same single multiplications as one at a time, so the slots
+/// are bit-identical either way.
+std::size_t scatterScores8(const float* __restrict wr, const float* __restrict const* J,
+                           const std::int32_t* __restrict point, const std::int32_t* __restrict slot_of,
+                           const std::int32_t* __restrict pu, const std::int32_t* __restrict pv, int w,
+                           float* __restrict field, std::int32_t* __restrict index, std::size_t b, std::size_t e) {
+  std::size_t i = b;
+#if defined(__AVX2__)
+  const __m256 zero = _mm256_setzero_ps();
+  for (; i + 8 <= e; i += 8) {
+    const __m256 wv = _mm256_loadu_ps(wr + i);
+    const __m256 a0 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[0] + i));
+    const __m256 a1 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[1] + i));
+    const __m256 a2 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[2] + i));
+    const __m256 a3 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[3] + i));
+    const __m256 a4 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[4] + i));
+    const __m256 a5 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[5] + i));
+    // 8x8 transpose (rows a0..a5 and two zero rows -> one column per residual): interleave
+    // pairs of rows, then pairs of pairs, then the 128-bit halves.
+    const __m256 t0 = _mm256_unpacklo_ps(a0, a1), t1 = _mm256_unpackhi_ps(a0, a1);
+    const __m256 t2 = _mm256_unpacklo_ps(a2, a3), t3 = _mm256_unpackhi_ps(a2, a3);
+    const __m256 t4 = _mm256_unpacklo_ps(a4, a5), t5 = _mm256_unpackhi_ps(a4, a5);
+    const __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+    const __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+    const __m256 u4 = _mm256_shuffle_ps(t4, zero, 0x44), u5 = _mm256_shuffle_ps(t4, zero, 0xEE);
+    const __m256 u6 = _mm256_shuffle_ps(t5, zero, 0x44), u7 = _mm256_shuffle_ps(t5, zero, 0xEE);
+    __m256 col[8];
+    col[0] = _mm256_permute2f128_ps(u0, u4, 0x20);
+    col[1] = _mm256_permute2f128_ps(u1, u5, 0x20);
+    col[2] = _mm256_permute2f128_ps(u2, u6, 0x20);
+    col[3] = _mm256_permute2f128_ps(u3, u7, 0x20);
+    col[4] = _mm256_permute2f128_ps(u0, u4, 0x31);
+    col[5] = _mm256_permute2f128_ps(u1, u5, 0x31);
+    col[6] = _mm256_permute2f128_ps(u2, u6, 0x31);
+    col[7] = _mm256_permute2f128_ps(u3, u7, 0x31);
+    for (int k = 0; k < 8; ++k) {
+      const std::int32_t p = point[i + k];
+      const std::size_t slot = slot_of ? static_cast<std::size_t>(slot_of[i + k]) : i + k;
+      _mm256_storeu_ps(field + 8 * slot, col[k]);
+      index[static_cast<std::size_t>(pv[p]) * w + pu[p]] = static_cast<std::int32_t>(slot);
+    }
+  }
+#else
+  (void)wr, (void)J, (void)point, (void)slot_of, (void)pu, (void)pv, (void)w, (void)field, (void)index, (void)e;
+#endif
+  return i;
+}
 
 /// out[i] = r[i] + J[i] delta over [b, e): the residuals after a step that was taken without
 /// being evaluated, summed in the order a = 0..5. Its own function with restrict pointers, so
@@ -592,7 +647,10 @@ struct Aligner::Impl {
           const std::int32_t* __restrict pv = pts.v.data();
           float* __restrict field = slots;
           std::int32_t* __restrict index = pixel_index.data();
-          for (std::size_t i = b; i < e; ++i) {
+          static_assert(kS == 8, "scatterScores8 writes slots of 8 floats");
+          const std::size_t done = add ? b : scatterScores8(wr, J, point, by_point ? point : nullptr, pu, pv, w,
+                                                            field, index, b, e);
+          for (std::size_t i = done; i < e; ++i) {
             const std::int32_t p = point[i];
             const std::size_t slot = by_point ? static_cast<std::size_t>(p) : i;
             float* g = field + kS * slot;
