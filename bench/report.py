@@ -739,7 +739,7 @@ def _targets(data: dict) -> str:
                f"{TARGET_SPEEDUP:g}x faster than with 1 (wall time, preparation + alignment "
                "per frame). The verdict is the *interleaved* measurement: one process tracks "
                "the first frames of the sequence with 1 and with 2 threads at once, frame by "
-               "frame, over several passes (`--scaling-repeats`). Each pass decodes its frames "
+               "frame, over several passes (`--scaling-passes`). Each pass decodes its frames "
                "first; for each frame each thread count copies the decoded arrays into its own "
                "buffer (untimed, so the call starts with input its thread has just written, as "
                "after a decode), then prepares the frame and aligns it to its own previous one; "

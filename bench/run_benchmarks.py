@@ -14,7 +14,7 @@ against the ground truth (ATE RMSE, RPE over 1 s and per frame, ``densevo.eval``
 Multi-thread jobs (densevo and OpenCV RGB by default) time the first ``--timing-frames``
 frames. The thread-scaling target is measured on densevo_photo_l0 by an interleaved job: one
 process tracks those frames with 1 and with 2 threads at once, frame by frame, over
-``--scaling-repeats`` passes, so that both thread counts are timed at the same moments
+``--scaling-passes`` passes, so that both thread counts are timed at the same moments
 (``_run_interleaved``). For comparison, a 1-thread job over the same frames also runs alone
 just before the 2-thread job, that pair ``--scaling-repeats`` times, alternating (a single
 pair of 30-frame jobs lasts about a second, less than the machine's load swings). A memory
@@ -795,10 +795,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timing-frames", type=int, default=30,
                    help="runs with more than one thread only time the first N frames of each "
                         "sequence (accuracy comes from the 1-thread runs); 0 = all frames")
-    p.add_argument("--scaling-repeats", type=int, default=3,
+    p.add_argument("--scaling-passes", type=int, default=10,
                    help="passes of the scaling target's interleaved job (1 and 2 threads "
-                        "frame by frame in one process), and times the 1-thread-alone / "
-                        "multi-thread pair shown beside it is run (alternating)")
+                        "frame by frame in one process; a pass of 30 frames lasts about half "
+                        "a second, shorter than the machine's load swings)")
+    p.add_argument("--scaling-repeats", type=int, default=3,
+                   help="times the 1-thread-alone / multi-thread pair of separate jobs shown "
+                        "beside the interleaved job is run (alternating)")
     p.add_argument("--multithread-methods", nargs="+", default=None, metavar="METHOD",
                    help="methods timed with more than one thread (default and 'all': every "
                         "method of --methods; 'targets': the densevo methods and opencv_rgb, "
@@ -945,7 +948,7 @@ def main(argv=None) -> int:
                     # The scaling target's measurement: 1 and `threads` threads frame by frame
                     # in one process (see _run_interleaved).
                     specs.append(dict(spec, interleave=[1, threads],
-                                      passes=max(1, args.scaling_repeats)))
+                                      passes=max(1, args.scaling_passes)))
                     # The same frames with 1 thread, alone and just before: the 1-thread phase
                     # ran two jobs at a time, so its wall times are not comparable with a job
                     # that had the machine to itself. The pair is repeated, alternating.
