@@ -416,9 +416,46 @@ struct Aligner::Impl {
     return std::max(sigma, so.min_sigma);
   }
 
+  /// Eight lanes of float (GCC/Clang vectors; one AVX register).
+  typedef float V8 __attribute__((vector_size(8 * sizeof(float))));
+
+  static V8 load8(const float* p) {
+    V8 v;
+    std::memcpy(&v, p, sizeof(v));
+    return v;
+  }
+
+  /// Rows A and B of the 6x6 normal matrix (entries (A, c >= A), (B, c >= B)) and entries A and
+  /// B of the gradient, over the lanes [8 half, 8 half + 8) of every group of 16 residuals among
+  /// the first `n` of a block: the sums of eight lanes stay in registers through the block
+  /// (all 27 sums of 16 lanes at once do not fit, and were added to memory for every residual).
+  /// Each lane sums the same products, in the same order, as one pass over all 27 would.
+  template <int A, int B>
+  static void accumulateRows(const float* w, const float* wr, const float* const* J, std::size_t n, int half,
+                             float (*acc)[16]) {
+    static_assert(A < B, "rows in increasing order");
+    constexpr int kA = 6 * A - A * (A - 1) / 2, kB = 6 * B - B * (B - 1) / 2;  // first packed index
+    V8 ra[6 - A] = {}, rb[6 - B] = {}, ga = {}, gb = {};
+    for (std::size_t i = 8 * static_cast<std::size_t>(half); i < n; i += 16) {
+      const V8 wv = load8(w + i), wrv = load8(wr + i);
+      V8 j[6];
+      for (int c = A; c < 6; ++c) j[c] = load8(J[c] + i);
+      for (int c = A; c < 6; ++c) ra[c - A] += wv * j[A] * j[c];
+      for (int c = B; c < 6; ++c) rb[c - B] += wv * j[B] * j[c];
+      ga += wrv * j[A];
+      gb += wrv * j[B];
+    }
+    for (int c = A; c < 6; ++c) std::memcpy(&acc[kA + c - A][8 * half], &ra[c - A], sizeof(V8));
+    for (int c = B; c < 6; ++c) std::memcpy(&acc[kB + c - B][8 * half], &rb[c - B], sizeof(V8));
+    std::memcpy(&acc[21 + A][8 * half], &ga, sizeof(V8));
+    std::memcpy(&acc[21 + B][8 * half], &gb, sizeof(V8));
+  }
+
   /// Pass 2 over [b, e): weighted normal equations of one term. Lanes of 16 residuals are
-  /// processed together (the inner loops over lanes vectorise); each block of 1024 residuals
-  /// is summed in float and added to the double accumulator.
+  /// summed separately (the loops over lanes vectorise); each block of 1024 residuals is summed
+  /// in float and added to the double accumulator. The weights of a block are formed first;
+  /// then pairs of rows of the normal matrix (0 and 5, 1 and 4, 2 and 3: nine sums each) are
+  /// summed in registers, one pass over the block's Jacobians per pair and half of the lanes.
   template <class K>
   static void accumulateRangeK(const ResidualBuffer& buf, std::size_t b, std::size_t e, float sigma, K kern,
                                double term_weight, NormalEquations& ne) {
@@ -426,28 +463,27 @@ struct Aligner::Impl {
     constexpr std::size_t kBlock = 1024;
     const float inv = 1.f / sigma;
     const float scale = static_cast<float>(term_weight) * inv * inv;
+    alignas(64) float w[kBlock], wr[kBlock];
     for (std::size_t s = b; s < e; s += kBlock) {
       const std::size_t end = std::min(e, s + kBlock);
-      alignas(64) float acc[27][L] = {};
+      const std::size_t lanes_end = (end - s) / L * L;  // residuals in whole groups of L
+      alignas(64) float acc[27][L];
       alignas(64) float cost[L] = {};
-      std::size_t i = s;
-      for (; i + L <= end; i += L) {
-        alignas(64) float w[L], wr[L];
-        const float* R = buf.r.data() + i;
+      const float* R = buf.r.data() + s;
+      for (std::size_t i = 0; i < lanes_end; i += L) {
         for (int l = 0; l < L; ++l) {
-          const float u = R[l] * inv;
-          w[l] = kern.weight(u) * scale;
-          wr[l] = w[l] * R[l];
+          const float u = R[i + l] * inv;
+          w[i + l] = kern.weight(u) * scale;
+          wr[i + l] = w[i + l] * R[i + l];
           cost[l] += kern.rho(u);
         }
-        const float* J[6] = {buf.j[0].data() + i, buf.j[1].data() + i, buf.j[2].data() + i,
-                             buf.j[3].data() + i, buf.j[4].data() + i, buf.j[5].data() + i};
-        int k = 0;
-        for (int a = 0; a < 6; ++a)
-          for (int c = a; c < 6; ++c, ++k)
-            for (int l = 0; l < L; ++l) acc[k][l] += w[l] * J[a][l] * J[c][l];
-        for (int a = 0; a < 6; ++a)
-          for (int l = 0; l < L; ++l) acc[21 + a][l] += wr[l] * J[a][l];
+      }
+      const float* J[6] = {buf.j[0].data() + s, buf.j[1].data() + s, buf.j[2].data() + s,
+                           buf.j[3].data() + s, buf.j[4].data() + s, buf.j[5].data() + s};
+      for (int half = 0; half < 2; ++half) {
+        accumulateRows<0, 5>(w, wr, J, lanes_end, half, acc);
+        accumulateRows<1, 4>(w, wr, J, lanes_end, half, acc);
+        accumulateRows<2, 3>(w, wr, J, lanes_end, half, acc);
       }
       float packed[27];
       double block_cost = 0;
@@ -457,16 +493,16 @@ struct Aligner::Impl {
         packed[k] = t;
       }
       for (int l = 0; l < L; ++l) block_cost += cost[l];
-      for (; i < end; ++i) {  // tail
+      for (std::size_t i = s + lanes_end; i < end; ++i) {  // tail
         const float r = buf.r[i];
         const float u = r * inv;
-        const float w = kern.weight(u) * scale;
+        const float wi = kern.weight(u) * scale;
         block_cost += kern.rho(u);
-        const float J[6] = {buf.j[0][i], buf.j[1][i], buf.j[2][i], buf.j[3][i], buf.j[4][i], buf.j[5][i]};
+        const float Ji[6] = {buf.j[0][i], buf.j[1][i], buf.j[2][i], buf.j[3][i], buf.j[4][i], buf.j[5][i]};
         int k = 0;
         for (int a = 0; a < 6; ++a)
-          for (int c = a; c < 6; ++c) packed[k++] += w * J[a] * J[c];
-        for (int a = 0; a < 6; ++a) packed[21 + a] += w * r * J[a];
+          for (int c = a; c < 6; ++c) packed[k++] += wi * Ji[a] * Ji[c];
+        for (int a = 0; a < 6; ++a) packed[21 + a] += wi * r * Ji[a];
       }
       ne.addPacked(packed, block_cost * term_weight, end - s);
     }
