@@ -86,6 +86,14 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
   Student-t scale iteration extrapolates (Aitken) every second pass: 6.8 -> 3.6 passes per
   estimate. Together: `synth_dynamic` at `finest_level=1`, the one sequence that had missed
   target (b), 4.99 -> 3.84 ms per frame in `bench_sequence` (medians of 5 alternating rounds).
+* **Register sums and vector stores.** The normal equations' 27 sums of 16 lanes do not fit in
+  registers and were added to memory for every residual; now pairs of rows of the matrix (nine
+  sums each) stay in registers through a block of 1024 residuals. The covariance's scores are
+  written eight at a time (six 8-wide products transposed into eight 32-byte slots). Both are
+  bit-identical. In `perf record` of `bench_sequence` on `synth_dynamic` at `finest_level=1`
+  the normal equations went from 11.4 % to 10.6 % of the samples and the score scatter from
+  6.7 % to 4.1 %; alternating rounds of wall time did not separate the gain from the machine's
+  noise (median ratio 1.00 over 11 rounds).
 
 ## What is measured
 
