@@ -92,8 +92,8 @@ time per frame (29 ms -> about 10 ms with 1 thread before this run's noise):
   written eight at a time (six 8-wide products transposed into eight 32-byte slots). Both are
   bit-identical. In `perf record` of `bench_sequence` on `synth_dynamic` at `finest_level=1`
   the normal equations went from 11.4 % to 10.6 % of the samples and the score scatter from
-  6.7 % to 4.1 %; alternating rounds of wall time did not separate the gain from the machine's
-  noise (median ratio 1.00 over 11 rounds).
+  6.7 % to 4.1 %. In wall time the gain is within the machine's noise (for the accumulation,
+  11 alternating rounds against the build before it: median ratio 1.00).
 
 ## What is measured
 

@@ -741,11 +741,11 @@ struct Aligner::Impl {
     typedef double DLanes __attribute__((vector_size(kS * sizeof(double))));
     std::vector<std::array<DLanes, 6>> Mk(chunks);
     std::vector<std::size_t> centres_k(chunks, 0);
-    // Eight lanes, the padded score: one multiply-add per neighbour (GCC/Clang vectors).
-    typedef float Lanes __attribute__((vector_size(kS * sizeof(float))));
+    // A padded score is one V8: one multiply-add per neighbour.
+    static_assert(kS * sizeof(float) == sizeof(V8), "a score slot is one V8");
     // Adds g_i h_i^T of the centre at pixel (u, v) with score slot gi to Md.
     auto centre = [&](int u, int v, const float* gi, std::array<DLanes, 6>& Md) {
-      Lanes hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
+      V8 hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 25 terms: float suffices
       const float* field = slots;
       if (v >= radius && v + radius < h && u >= radius && u + radius < w) {
         // The whole window inside the image: no bounds checks, and a pixel without a score
@@ -755,7 +755,7 @@ struct Aligner::Impl {
         const float* kk = kk_table;
         for (int dv = 0; dv < span; ++dv, row += w) {
           for (int du = 0; du < span; ++du) {
-            Lanes gj;
+            V8 gj;
             std::memcpy(&gj, field + kS * static_cast<std::ptrdiff_t>(row[du]), sizeof(gj));
             hs += *kk++ * gj;
           }
@@ -770,7 +770,7 @@ struct Aligner::Impl {
             if (uu < 0 || uu >= w) continue;
             const std::int32_t q = row[uu];
             if (q < 0) continue;
-            Lanes gj;
+            V8 gj;
             std::memcpy(&gj, field + kS * static_cast<std::size_t>(q), sizeof(gj));
             hs += kk_at(du, dv) * gj;
           }
