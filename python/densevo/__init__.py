@@ -25,7 +25,9 @@ from ._core import (
     so3_log,
 )
 from .errors import DensevoError, InputError
-from .odometry import FrameResult, Odometry, OdometryOptions, run_sequence
+from .odometry import FrameResult, Odometry
+from .options import OdometryOptions
+from .runner import SequenceRun, run_sequence
 
 __version__ = "0.1.0"
 
@@ -40,6 +42,7 @@ __all__ = [
     "OdometryOptions",
     "PinholeCamera",
     "RgbdFrame",
+    "SequenceRun",
     "align",
     "run_sequence",
     "se3_adjoint",

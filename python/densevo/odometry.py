@@ -30,37 +30,32 @@ reference (in keyframe mode a keyframe), so tracking goes on from it instead of 
 frame the camera may have moved away from (after a jump, the frames that follow are tracked
 against the first frame of the new place).
 
-The depth check exists because the photometric consistency test of the alignment (the share of
-residuals below ``AlignOptions.inlier_threshold``) can be met by chance: the intensities of
-unrelated views of low-contrast scenes agree within 0.1 for 60-90 % of the pixels, so a
-wrong estimate after a jump, or against a frame of another scene, can come back
-``'converged'``. The depth of the current frame is not used by the photometric cost, so it is an
-independent witness: a correct estimate moves the reference's points onto the current frame's
-measured depth almost everywhere (>= 0.87 of them on TUM fr1/xyz, >= 0.97 on synthetic
-sequences), a wrong one rarely (<= 0.25 in the same tests).
-
-:func:`run_sequence` runs the odometry over a :class:`densevo.io.TumSequence`, decoding images in
-a prefetching thread while the main thread aligns (the alignment releases the GIL).
+The depth check is :func:`densevo.depth_check.depth_agreement` (why it exists is explained
+there). Options are :class:`densevo.options.OdometryOptions`; :func:`densevo.runner.run_sequence`
+runs the odometry over a sequence. Their names stay importable from this module.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 import time
-import warnings
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field, fields, replace
-from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from ._core import AlignOptions, PinholeCamera, RgbdFrame, align
+from ._core import PinholeCamera, RgbdFrame, align
+from .depth_check import DEPTH_CHECK_MIN_POINTS, depth_agreement
 from .errors import InputError
 from .io.camera_presets import CameraSpec
-from .io.trajectory import Trajectory
-from .io.tum import DEPTH_SCALE, TumSequence
+from .options import (  # noqa: F401 - re-exported: these names were defined here before
+    ALIGN_FIELDS,
+    DEFAULT_PRIOR_INFORMATION,
+    MODES,
+    OdometryOptions,
+    align_options_from_dict,
+    align_options_to_dict,
+)
 
 __all__ = [
     "FrameResult",
@@ -76,284 +71,10 @@ __all__ = [
     "run_sequence",
 ]
 
-MODES = ("frame", "keyframe")
-
-#: Default prior information (diagonal, ``[v; w]`` order, 1/m^2 and 1/rad^2). It has to be
-#: weighed against the alignment's own information, which treats every pixel as an independent
-#: measurement and is about 1e10 per axis for 640x480 TUM frames (a standard deviation of 10 um):
-#: a prior with a physically plausible spread of millimetres (1e5) has no effect at all. 1e8 (a
-#: 0.1 mm / 0.006 deg spread per frame, about 1 % of the image term) is the strongest value that
-#: did not hurt on the first 37 frames of TUM fr1/xyz; 1e9 already doubled the ATE there.
-DEFAULT_PRIOR_INFORMATION = (1.0e8, 1.0e8, 1.0e8, 1.0e8, 1.0e8, 1.0e8)
-
 #: Covariance of a failed frame, whose pose is only the prediction: "nothing known" (1e6 m^2 and
 #: rad^2 per axis), the value :func:`densevo.align` uses when it cannot compute one. Never the
 #: covariance of the rejected estimate, which would claim a confidence the pose does not have.
 UNKNOWN_COVARIANCE = np.eye(6) * 1.0e6
-
-#: :func:`depth_agreement` needs at least this many comparable points to decide; with fewer
-#: (sparse depth, little overlap) the depth check is not applied.
-DEPTH_CHECK_MIN_POINTS = 100
-
-
-# ------------------------------------------------------------------------------------------------
-# options
-
-
-def _align_field_names() -> Tuple[str, ...]:
-    probe = AlignOptions()
-    return tuple(
-        name
-        for name in dir(probe)
-        if not name.startswith("_") and not callable(getattr(probe, name))
-    )
-
-
-#: Names of the :class:`densevo.AlignOptions` fields (settable attributes).
-ALIGN_FIELDS: Tuple[str, ...] = _align_field_names()
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def align_options_to_dict(options: AlignOptions) -> Dict[str, Any]:
-    """All fields of an :class:`~densevo.AlignOptions` as plain Python values (JSON-ready).
-
-    ``AlignOptions(**align_options_to_dict(o))`` is an equal copy of ``o``.
-    """
-    return {name: _plain(getattr(options, name)) for name in ALIGN_FIELDS}
-
-
-def align_options_from_dict(values: Mapping[str, Any]) -> AlignOptions:
-    """Build :class:`~densevo.AlignOptions` from a mapping of field names to values.
-
-    Unknown names and bad values raise :class:`InputError` (a ``ValueError``) naming the field;
-    type errors of the extension (e.g. a string for an integer field) are reported the same way.
-    """
-    unknown = sorted(set(values) - set(ALIGN_FIELDS))
-    if unknown:
-        raise InputError(
-            f"unknown alignment option {unknown[0]!r} (known: {', '.join(ALIGN_FIELDS)})"
-        )
-    options = AlignOptions()
-    for name, value in values.items():
-        if isinstance(value, bool) and not isinstance(getattr(options, name), bool):
-            # bool is an int in Python; "levels = true" in a config file is a mistake.
-            raise InputError(f"alignment option {name}: expected a number, got {value!r}")
-        try:
-            setattr(options, name, value)
-        except TypeError:
-            current = getattr(options, name)
-            expected = type(current).__name__ if not isinstance(current, np.ndarray) else "array"
-            raise InputError(
-                f"alignment option {name}: expected {expected}, got {value!r}"
-            ) from None
-        except ValueError as exc:
-            raise InputError(f"alignment option {exc}") from None
-    try:
-        options.validate()
-    except ValueError as exc:
-        raise InputError(f"alignment options: {exc}") from None
-    return options
-
-
-def _copy_align(options: AlignOptions) -> AlignOptions:
-    return align_options_from_dict(align_options_to_dict(options))
-
-
-@dataclass
-class OdometryOptions:
-    """Settings of :class:`Odometry`.
-
-    Attributes:
-        mode: ``'frame'`` (align each frame with the previous one) or ``'keyframe'`` (align with
-            the current keyframe). The default is the more accurate one on the TUM fr1/xyz data
-            (37 frames of TUM fr1/xyz).
-        align: :class:`densevo.AlignOptions` of every alignment (copied; its
-            ``prior_information`` is replaced, see ``use_prior``).
-        use_prior: use the constant-velocity prediction as a motion prior (ICRA 2013, Sec. III-E)
-            with information ``prior_information``; when false the alignment has no prior.
-        prior_information: 6 diagonal values (``[v; w]``, 1/m^2 and 1/rad^2) or a 6x6 matrix.
-        keyframe_max_translation: keyframe mode: new keyframe when the camera is farther than
-            this from the keyframe (metres).
-        keyframe_max_rotation_deg: keyframe mode: new keyframe when the camera has turned more
-            than this from the keyframe (degrees).
-        keyframe_min_entropy_ratio: keyframe mode: new keyframe when the entropy ratio
-            ``H(current) / H(first frame after the keyframe)`` falls below this (IROS 2013 uses
-            0.9); 0 disables the test.
-        depth_scale: raw uint16 depth units per metre (TUM: 5000).
-        min_depth, max_depth: depth range kept by :class:`densevo.RgbdFrame` (metres).
-        min_valid_depth: a frame with a smaller share of pixels with valid depth is not aligned
-            and fails with status ``'no_depth'`` (0 disables the test).
-        min_depth_agreement: an alignment that succeeded fails with status
-            ``'depth_mismatch'`` when a smaller share of the reference points it moves into the
-            current frame lands on the depth measured there (:func:`depth_agreement`; 0
-            disables the test).
-    """
-
-    mode: str = "frame"
-    align: AlignOptions = field(default_factory=AlignOptions)
-    use_prior: bool = False
-    prior_information: Any = DEFAULT_PRIOR_INFORMATION
-    keyframe_max_translation: float = 0.15
-    keyframe_max_rotation_deg: float = 10.0
-    keyframe_min_entropy_ratio: float = 0.9
-    depth_scale: float = DEPTH_SCALE
-    min_depth: float = 0.1
-    max_depth: float = 10.0
-    min_valid_depth: float = 0.01
-    min_depth_agreement: float = 0.5
-
-    def validate(self) -> None:
-        """Raise :class:`InputError` (a ``ValueError``) naming the first invalid field."""
-        if self.mode not in MODES:
-            raise InputError(f"mode must be 'frame' or 'keyframe', got {self.mode!r}")
-        if not isinstance(self.align, AlignOptions):
-            raise InputError(
-                f"align must be a densevo.AlignOptions, got {type(self.align).__name__}"
-            )
-        if not isinstance(self.use_prior, (bool, np.bool_)):
-            raise InputError(f"use_prior must be true or false, got {self.use_prior!r}")
-        self.prior_matrix()
-        for name, lo, allow_zero in (
-            ("keyframe_max_translation", 0.0, False),
-            ("keyframe_max_rotation_deg", 0.0, False),
-            ("keyframe_min_entropy_ratio", 0.0, True),
-            ("depth_scale", 0.0, False),
-            ("min_depth", 0.0, True),
-            ("max_depth", 0.0, False),
-            ("min_valid_depth", 0.0, True),
-            ("min_depth_agreement", 0.0, True),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-                raise InputError(f"{name} must be a number, got {value!r}")
-            try:
-                value = float(value)
-            except OverflowError:
-                value = math.inf  # an integer beyond the float range: reported as not finite
-            if not math.isfinite(value) or value < lo or (value == lo and not allow_zero):
-                bound = ">= 0" if allow_zero else "> 0"
-                raise InputError(f"{name} must be a finite number {bound}, got {value!r}")
-        for name in ("min_valid_depth", "min_depth_agreement"):
-            if float(getattr(self, name)) > 1.0:
-                raise InputError(f"{name} must be a share in [0, 1], got {getattr(self, name)!r}")
-        if self.keyframe_min_entropy_ratio >= 1.0:
-            raise InputError(
-                "keyframe_min_entropy_ratio must be below 1 (the first frame's ratio is 1), "
-                f"got {self.keyframe_min_entropy_ratio!r}"
-            )
-        if self.min_depth >= self.max_depth:
-            raise InputError(
-                f"min_depth ({self.min_depth!r}) must be smaller than max_depth "
-                f"({self.max_depth!r})"
-            )
-
-    def prior_matrix(self) -> np.ndarray:
-        """``prior_information`` as a 6x6 symmetric positive semi-definite matrix."""
-        try:
-            P = np.asarray(self.prior_information, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError):
-            raise InputError(
-                f"prior_information must be 6 numbers or a 6x6 matrix, got "
-                f"{self.prior_information!r}"
-            ) from None
-        if P.shape == (6,):
-            P = np.diag(P)
-        if P.shape != (6, 6):
-            raise InputError(
-                f"prior_information must be 6 numbers or a 6x6 matrix, got shape {P.shape}"
-            )
-        if not np.all(np.isfinite(P)):
-            raise InputError("prior_information must be finite")
-        if np.max(np.abs(P - P.T)) > 1e-9 * max(1.0, float(np.max(np.abs(P)))):
-            raise InputError("prior_information must be symmetric")
-        if np.min(np.linalg.eigvalsh(P)) < -1e-9 * max(1.0, float(np.max(np.abs(P)))):
-            raise InputError("prior_information must be positive semi-definite")
-        return P
-
-    def effective_align(self) -> AlignOptions:
-        """A copy of :attr:`align` with the prior information this odometry uses (zero without
-        ``use_prior``)."""
-        options = _copy_align(self.align)
-        options.prior_information = self.prior_matrix() if self.use_prior else np.zeros((6, 6))
-        return options
-
-    def copy(self) -> "OdometryOptions":
-        """A deep copy (the :class:`AlignOptions` too)."""
-        return replace(self, align=_copy_align(self.align))
-
-    def to_dict(self) -> Dict[str, Any]:
-        """Plain values (JSON-ready): the odometry fields and ``align`` as a nested dict."""
-        out: Dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = align_options_to_dict(value) if f.name == "align" else _plain(value)
-        return out
-
-    @classmethod
-    def field_names(cls) -> Tuple[str, ...]:
-        """Names of the odometry fields (without ``align``)."""
-        return tuple(f.name for f in fields(cls) if f.name != "align")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "OdometryOptions":
-        """Build options from a flat or nested mapping, e.g. a parsed config file.
-
-        Keys are odometry field names, :class:`AlignOptions` field names (flat), or ``align`` /
-        ``odometry`` sub-mappings holding those. ``prior_information`` is the odometry field
-        (it feeds the alignment when ``use_prior`` is on). Unknown keys and bad values raise
-        :class:`InputError` naming the key.
-        """
-        odo: Dict[str, Any] = {}
-        alg: Dict[str, Any] = {}
-        names = cls.field_names()
-
-        def take(key: str, value: Any, section: Optional[str]) -> None:
-            # prior_information belongs to the odometry in any section: it is what use_prior
-            # switches on, so an alignment-level copy would be silently overwritten.
-            if key in names and (section != "align" or key == "prior_information"):
-                odo[key] = value
-            elif key in ALIGN_FIELDS and section != "odometry":
-                alg[key] = value
-            else:
-                where = f"[{section}] " if section else ""
-                known = {"align": ALIGN_FIELDS, "odometry": names}.get(
-                    str(section), names + ALIGN_FIELDS
-                )
-                close = difflib.get_close_matches(str(key), known, n=1)
-                hint = (
-                    f"did you mean {close[0]!r}?" if close else
-                    f"odometry options: {', '.join(names)}; alignment options: "
-                    f"{', '.join(ALIGN_FIELDS)}"
-                )
-                raise InputError(f"unknown option {where}{key!r} ({hint})")
-
-        for key, value in values.items():
-            if key in ("align", "odometry") and isinstance(value, Mapping):
-                for sub_key, sub_value in value.items():
-                    take(sub_key, sub_value, key)
-            else:
-                take(key, value, None)
-        for key in ("keyframe_max_translation", "keyframe_max_rotation_deg",
-                    "keyframe_min_entropy_ratio", "depth_scale", "min_depth", "max_depth",
-                    "min_valid_depth", "min_depth_agreement"):
-            if key in odo and isinstance(odo[key], int) and not isinstance(odo[key], bool):
-                try:
-                    odo[key] = float(odo[key])
-                except OverflowError:
-                    raise InputError(f"{key} must be a finite number, got an integer beyond "
-                                     "the range of floating point numbers") from None
-        options = cls(align=align_options_from_dict(alg), **odo)
-        options.validate()
-        return options
 
 
 # ------------------------------------------------------------------------------------------------
@@ -405,10 +126,6 @@ class FrameResult:
     depth_agreement: float = float("nan")
 
 
-class FrameSkippedWarning(UserWarning):
-    """A frame of a sequence could not be read and was skipped."""
-
-
 def differential_entropy(covariance: np.ndarray) -> float:
     """Differential entropy of a Gaussian with the given covariance (nats).
 
@@ -421,61 +138,6 @@ def differential_entropy(covariance: np.ndarray) -> float:
     if sign <= 0 or not math.isfinite(logdet):
         return float("nan")
     return 0.5 * (n * (1.0 + math.log(2.0 * math.pi)) + float(logdet))
-
-
-def _check_level(frame: RgbdFrame) -> int:
-    """Pyramid level of the depth check: the coarsest one at least 80 pixels wide (80x60 for
-    640x480 frames), where a few thousand points decide in well under a millisecond."""
-    level = 0
-    while level + 1 < frame.max_levels and (frame.width >> (level + 1)) >= 80:
-        level += 1
-    return level
-
-
-def depth_agreement(
-    reference: RgbdFrame, current: RgbdFrame, T_cur_ref: np.ndarray,
-    tolerance: float = 0.03, tolerance_abs: float = 0.01,
-) -> Tuple[float, int]:
-    """How well ``T_cur_ref`` explains the current frame's depth: ``(share, compared)``.
-
-    Every reference pixel with valid depth (on a coarse pyramid level, see ``_check_level``) is
-    back-projected, moved into the current camera by ``T_cur_ref`` and projected (nearest
-    pixel). ``compared`` counts the points that land in front of the camera, inside the image,
-    on a pixel with valid depth; ``share`` is the fraction of them whose predicted depth ``z``
-    is within ``tolerance_abs + tolerance * z`` of the measured one (NaN when none is
-    compared). The tolerance covers Kinect noise (about 1.5 % at 4 m), the averaging of depth
-    on coarse levels and a little occlusion; a wrong motion sends most points to the wrong
-    surface. Both frames must have the same size.
-    """
-    if reference.width != current.width or reference.height != current.height:
-        raise InputError("depth_agreement: the frames differ in size")
-    T = np.asarray(T_cur_ref, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise InputError("depth_agreement: T_cur_ref must be a finite 4x4 matrix")
-    level = _check_level(reference)
-    cam = reference.camera.at_level(level)
-    z_ref = reference.depth(level)
-    z_cur = current.depth(level)
-    h, w = z_ref.shape
-    v, u = np.nonzero(np.isfinite(z_ref))
-    z = z_ref[v, u].astype(np.float64)
-    p = np.stack(((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z))
-    q = T[:3, :3] @ p + T[:3, 3:4]
-    front = q[2] > 1e-6
-    q = q[:, front]
-    with np.errstate(invalid="ignore", over="ignore"):
-        uq = np.rint(cam.fx * q[0] / q[2] + cam.cx)
-        vq = np.rint(cam.fy * q[1] / q[2] + cam.cy)
-    inside = (uq >= 0) & (uq <= w - 1) & (vq >= 0) & (vq <= h - 1)
-    measured = z_cur[vq[inside].astype(np.intp), uq[inside].astype(np.intp)]
-    predicted = q[2][inside]
-    valid = np.isfinite(measured)
-    measured, predicted = measured[valid], predicted[valid]
-    compared = int(measured.size)
-    if compared == 0:
-        return float("nan"), 0
-    agree = np.abs(predicted - measured) <= tolerance_abs + tolerance * predicted
-    return float(np.count_nonzero(agree)) / compared, compared
 
 
 def _inverse(T: np.ndarray) -> np.ndarray:
@@ -759,204 +421,15 @@ class Odometry:
         self.keyframes = sum(1 for r in history if r.keyframe)
 
 
-# ------------------------------------------------------------------------------------------------
-# sequences
+
+# The sequence runner imports this module; its names are resolved on first use (PEP 562) so that
+# ``from densevo.odometry import run_sequence`` keeps working without an import cycle.
+_RUNNER_NAMES = ("FrameSkippedWarning", "SequenceRun", "run_sequence")
 
 
-@dataclass
-class SequenceRun:
-    """Outcome of :func:`run_sequence`.
+def __getattr__(name: str) -> Any:
+    if name in _RUNNER_NAMES:
+        from . import runner
 
-    Attributes:
-        results: :class:`FrameResult` of every tracked frame, including a restored ``resume``
-            history, in order.
-        tracked: frames tracked in this call (without the restored ones).
-        skipped: ``(index, message)`` of frames skipped in this call because they could not be
-            read.
-        total: number of frames in the range considered (``min(len(sequence), max_frames)``).
-        next_index: the first frame index not processed (``total`` after a complete run).
-        interrupted: stopped early by ``should_stop``.
-        seconds: wall time of this call's frame loop.
-        odometry: the :class:`Odometry` used (continue with it or inspect its counters).
-    """
-
-    results: List[FrameResult]
-    tracked: int
-    skipped: List[Tuple[int, str]]
-    total: int
-    next_index: int
-    interrupted: bool
-    seconds: float
-    odometry: Odometry
-
-    @property
-    def failures(self) -> int:
-        """Failed frames among :attr:`results`."""
-        return sum(1 for r in self.results if not r.ok)
-
-    @property
-    def fps(self) -> float:
-        """End-to-end frames per second of this call (reading, decoding and tracking)."""
-        return self.tracked / self.seconds if self.seconds > 0 else float("nan")
-
-    @property
-    def median_ms(self) -> float:
-        """Median alignment time (ms) over the aligned frames (not the first one, nor frames
-        skipped for lack of depth)."""
-        ms = [r.ms for r in self.results if r.status not in ("first", "no_depth")]
-        return float(np.median(ms)) if ms else float("nan")
-
-    @property
-    def trajectory(self) -> Trajectory:
-        """The estimated poses of :attr:`results` as a :class:`densevo.io.Trajectory`."""
-        if not self.results:
-            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
-        return Trajectory(
-            np.array([r.timestamp for r in self.results]),
-            np.stack([r.T_world_cam for r in self.results]),
-        )
-
-
-def _load(sequence: TumSequence, odometry: Odometry, index: int) -> RgbdFrame:
-    """Read and build frame ``index``; any problem becomes an :class:`InputError` naming it."""
-    rgb, depth = sequence.read_frame(index)
-    try:
-        return odometry.make_frame(rgb, depth)
-    except ValueError as exc:
-        raise InputError(f"frame {index} ({sequence.rgb_paths[index]}): {exc}") from None
-
-
-def run_sequence(
-    sequence: TumSequence,
-    options: Optional[OdometryOptions] = None,
-    max_frames: Optional[int] = None,
-    on_frame: Optional[Callable[[FrameResult], Any]] = None,
-    prefetch: int = 2,
-    *,
-    camera: Union[PinholeCamera, CameraSpec, None] = None,
-    resume: Optional[Sequence[FrameResult]] = None,
-    on_skip: Optional[Callable[[int, str], Any]] = None,
-    should_stop: Optional[Callable[[], bool]] = None,
-    initial_pose: Optional[np.ndarray] = None,
-) -> SequenceRun:
-    """Track the frames ``0 .. min(len(sequence), max_frames) - 1`` of a TUM sequence.
-
-    Args:
-        sequence: from :func:`densevo.io.load_sequence`.
-        options: :class:`OdometryOptions` (default options when None).
-        max_frames: only the first ``max_frames`` frames of the sequence.
-        on_frame: called with each new :class:`FrameResult`, in order, from the calling thread.
-        prefetch: frames read and built ahead in a background thread (0: read in the calling
-            thread). Decoding PNGs overlaps with the alignment, which releases the GIL.
-        camera: intrinsics (default: ``sequence.camera``, the preset of the folder name).
-        resume: results of an earlier run (same sequence, options and camera) to continue from:
-            the odometry is restored (:meth:`Odometry.restore`) and tracking goes on after the
-            last of them.
-        on_skip: called with ``(index, message)`` for a frame that cannot be read; without it a
-            :class:`FrameSkippedWarning` naming the frame is issued. Such frames are skipped and
-            counted, except the first frame of a run (or the reference of a resumed one), which
-            raises :class:`InputError`: an unreadable start usually means unusable data.
-        should_stop: polled before each frame; when it returns true the run ends early
-            (``interrupted``), e.g. on a signal.
-        initial_pose: ``T_world_cam`` of the first frame (default identity).
-    """
-    if prefetch < 0 or int(prefetch) != prefetch:
-        raise InputError(f"prefetch must be an integer >= 0, got {prefetch!r}")
-    if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
-        raise InputError(f"max_frames must be a positive integer, got {max_frames!r}")
-    total = len(sequence) if max_frames is None else min(len(sequence), int(max_frames))
-    odometry = Odometry(
-        sequence.camera if camera is None else camera, options, initial_pose=initial_pose
-    )
-    results: List[FrameResult] = []
-    start = 0
-    if resume:
-        results = list(resume)
-        pos = odometry.reference_position(results)
-        ref_index = int(results[pos].index)
-        if not 0 <= ref_index < len(sequence):
-            raise InputError(
-                f"cannot resume: frame index {ref_index} is outside the sequence "
-                f"({len(sequence)} frames)"
-            )
-        odometry.restore(results, _load(sequence, odometry, ref_index))
-        start = int(results[-1].index) + 1
-
-    indices = range(start, total)
-    skipped: List[Tuple[int, str]] = []
-    tracked = 0
-    interrupted = False
-    next_index = start
-
-    def report_skip(index: int, message: str) -> None:
-        skipped.append((index, message))
-        if on_skip is not None:
-            on_skip(index, message)
-        else:
-            warnings.warn(f"skipping frame {index}: {message}", FrameSkippedWarning, stacklevel=3)
-
-    t0 = time.perf_counter()
-    frames = _prefetched(sequence, odometry, indices, int(prefetch))
-    try:
-        for index, frame, error in frames:
-            if should_stop is not None and should_stop():
-                interrupted = True
-                break
-            if error is not None:
-                if odometry.frames == 0:
-                    raise error
-                report_skip(index, str(error))
-                next_index = index + 1
-                continue
-            result = odometry.track_frame(frame, float(sequence.timestamps[index]), index)
-            results.append(result)
-            tracked += 1
-            next_index = index + 1
-            if on_frame is not None:
-                on_frame(result)
-    finally:
-        frames.close()
-    seconds = time.perf_counter() - t0
-    return SequenceRun(
-        results=results, tracked=tracked, skipped=skipped, total=total, next_index=next_index,
-        interrupted=interrupted, seconds=seconds, odometry=odometry,
-    )
-
-
-def _prefetched(sequence: TumSequence, odometry: Odometry, indices: range, prefetch: int):
-    """Yield ``(index, frame or None, InputError or None)`` in order, with up to ``prefetch``
-    frames being read ahead by one worker thread. Closing the generator cancels the frames not
-    yet started and waits for the one being read."""
-    if prefetch == 0:
-        for index in indices:
-            try:
-                yield index, _load(sequence, odometry, index), None
-            except InputError as exc:
-                yield index, None, exc
-        return
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="densevo-prefetch")
-    pending: Deque[Tuple[int, "Future[RgbdFrame]"]] = deque()
-    source = iter(indices)
-
-    def submit_next() -> None:
-        index = next(source, None)
-        if index is not None:
-            pending.append((index, pool.submit(_load, sequence, odometry, index)))
-
-    try:
-        for _ in range(prefetch):
-            submit_next()
-        while pending:
-            index, future = pending.popleft()
-            submit_next()
-            try:
-                frame = future.result()
-            except InputError as exc:
-                yield index, None, exc
-            else:
-                yield index, frame, None
-    finally:
-        for _, future in pending:
-            future.cancel()
-        pool.shutdown(wait=True)
-
+        return getattr(runner, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -186,7 +186,7 @@ def test_unexpected_error_is_one_line_and_debug_shows_traceback(seq_dir, tmp_pat
     def boom(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(run_module, "run_sequence", boom)
+    monkeypatch.setattr(run_module, "record_sequence", boom)
     code, out, err = cli(capsys, "run", seq_dir, "-o", tmp_path / "t.txt")
     assert_one_line_error(code, err, match="unexpected RuntimeError: boom")
     assert "(run with --debug for a traceback)" in err
@@ -369,6 +369,44 @@ def test_help_and_module_entry_point():
     assert proc.returncode == 0
     for command in ("run", "eval", "synth", "demo"):
         assert command in proc.stdout
+
+
+def test_library_names_stay_importable_from_the_command_modules():
+    """The camera file, resume files, config files and evaluation moved out of ``densevo.cli``
+    (which parses and prints) into ``densevo.io``, ``densevo.eval`` and ``densevo.options``; the
+    old import paths name the same objects, so code written against them keeps working."""
+    import densevo.odometry as odometry
+    from densevo import eval as dev
+    from densevo import io, options, runner
+    from densevo.cli import config, report, sidecar
+    from densevo.cli import run as run_module
+
+    same = [
+        (run_module.read_camera_file, io.read_camera_file),
+        (run_module.resolve_camera, io.resolve_camera),
+        (run_module.camera_list, io.camera_list),
+        (run_module.run_settings, io.run_settings),
+        (run_module.load_resume_state, io.load_resume_state),
+        (sidecar.read_frames, io.read_frames),
+        (sidecar.FramesWriter, io.FramesWriter),
+        (sidecar.sidecar_path, io.sidecar_path),
+        (config.read_config, io.read_config),
+        (config.build_options, options.build_options),
+        (report.Evaluation, dev.Evaluation),
+        (report.evaluate, dev.evaluate),
+        (report.metrics_dict, dev.metrics_dict),
+        (odometry.OdometryOptions, options.OdometryOptions),
+        (odometry.align_options_from_dict, options.align_options_from_dict),
+        (odometry.run_sequence, runner.run_sequence),
+        (odometry.SequenceRun, runner.SequenceRun),
+        (odometry.FrameSkippedWarning, runner.FrameSkippedWarning),
+        (densevo.run_sequence, runner.run_sequence),
+        (densevo.OdometryOptions, options.OdometryOptions),
+    ]
+    for old, new in same:
+        assert old is new, (old, new)
+    with pytest.raises(AttributeError):
+        odometry.no_such_name  # noqa: B018 - the lazy re-export must not invent names
 
 
 # ------------------------------------------------------------------------------------------------

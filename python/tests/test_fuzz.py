@@ -30,19 +30,20 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
 
-from densevo.cli.config import build_options, read_config
-from densevo.cli.run import read_camera_file
-from densevo.cli.sidecar import COLUMNS, MAGIC, format_row, read_frames
 from densevo.errors import DensevoError, InputError
 from densevo.io import (
     CameraSpec,
     load_sequence,
     parse_camera,
+    read_camera_file,
+    read_config,
     read_file_list,
     read_trajectory,
     write_trajectory,
 )
-from densevo.odometry import FrameResult, OdometryOptions, align_options_from_dict
+from densevo.io.resume import COLUMNS, MAGIC, format_row, read_frames
+from densevo.odometry import FrameResult
+from densevo.options import OdometryOptions, align_options_from_dict, build_options
 
 Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
 

@@ -33,8 +33,14 @@ from PIL import Image
 import densevo
 from densevo import synth
 from densevo.cli import main
-from densevo.cli.sidecar import read_frames, sidecar_path
-from densevo.io import Trajectory, load_sequence, read_trajectory, write_trajectory
+from densevo.io import (
+    Trajectory,
+    load_sequence,
+    read_frames,
+    read_trajectory,
+    sidecar_path,
+    write_trajectory,
+)
 from densevo.odometry import UNKNOWN_COVARIANCE, Odometry, OdometryOptions
 
 PACKAGE_PARENT = str(Path(densevo.__file__).resolve().parents[1])

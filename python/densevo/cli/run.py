@@ -1,14 +1,16 @@
-"""``densevo run``: track a TUM RGB-D sequence, write its trajectory, evaluate it."""
+"""``densevo run``: track a TUM RGB-D sequence, write its trajectory, evaluate it.
+
+Parsing and printing; the camera is chosen by :func:`densevo.io.resolve_camera`, the resume
+files are :mod:`densevo.io.resume`, the tracking is :func:`densevo.runner.record_sequence` and
+the evaluation :func:`densevo.eval.evaluate`.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,112 +18,16 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from .. import io as dio
 from ..errors import InputError
-from ..io import CAMERA_PRESETS, CameraSpec, TrajectoryWriter, TumSequence, parse_camera
-from ..odometry import FrameResult, OdometryOptions, run_sequence
+from ..eval import Evaluation, evaluate, json_number, metrics_dict
+from ..io import CameraSpec, TumSequence
+from ..io.camera_file import camera_list, read_camera_file, resolve_camera  # noqa: F401
+from ..io.config import read_config
+from ..io.resume import load_resume_state, run_settings, sidecar_path  # noqa: F401
+from ..odometry import FrameResult
+from ..options import OdometryOptions, build_options
+from ..runner import record_sequence
 from . import report
-from .config import build_options, read_config
 from .progress import Progress
-from .sidecar import FramesWriter, read_frames, sidecar_path
-
-# ------------------------------------------------------------------------------------------------
-# camera
-
-
-def read_camera_file(path: Path) -> CameraSpec:
-    """``camera.txt``: one line ``fx fy cx cy width height`` (as written by ``densevo synth``),
-    optionally followed by the five distortion coefficients ``k1 k2 p1 p2 k3``; ``#`` comments."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read camera file {path}: {exc}") from None
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        where = f"{path}:{number}"
-        tokens = line.replace(",", " ").split()
-        if len(tokens) not in (6, 11):
-            raise InputError(
-                f"{where}: expected 'fx fy cx cy width height [k1 k2 p1 p2 k3]', "
-                f"got {len(tokens)} fields"
-            )
-        try:
-            values = [float(t) for t in tokens]
-        except ValueError:
-            raise InputError(f"{where}: camera values must be numbers, got {line!r}") from None
-        if not all(math.isfinite(v) for v in values):
-            raise InputError(f"{where}: camera values must be finite")
-        w, h = values[4], values[5]
-        if w != int(w) or h != int(h):
-            raise InputError(f"{where}: width and height must be integers, got {w:g} {h:g}")
-        distortion = tuple(values[6:]) if len(values) == 11 else None
-        try:
-            return CameraSpec(values[0], values[1], values[2], values[3], int(w), int(h),
-                              distortion)
-        except InputError as exc:
-            raise InputError(f"{where}: {exc}") from None
-    raise InputError(f"{path}: no camera line 'fx fy cx cy width height'")
-
-
-def _scaled(spec: CameraSpec, width: int, height: int) -> CameraSpec:
-    """The camera of an image resized from ``spec``'s size to ``width x height``: focal lengths
-    scale, and so does the principal point measured from the image corner (pixel centres at
-    integer coordinates, hence the half-pixel shifts). Distortion acts on normalised
-    coordinates and is unchanged."""
-    sx, sy = width / spec.width, height / spec.height
-    return CameraSpec(
-        spec.fx * sx, spec.fy * sy, (spec.cx + 0.5) * sx - 0.5, (spec.cy + 0.5) * sy - 0.5,
-        width, height, spec.distortion,
-    )
-
-
-def resolve_camera(
-    sequence: TumSequence, camera_arg: Optional[str], image_size: Tuple[int, int]
-) -> Tuple[CameraSpec, str, Optional[str]]:
-    """The camera of a run: ``--camera``, else ``camera.txt`` in the folder, else the preset of
-    the folder name. Returns ``(spec, description, warning or None)``.
-
-    Numbers given with ``--camera`` are taken for the image size as it is; a preset (named or
-    implied) is scaled to images of another size with the same aspect ratio; ``camera.txt`` must
-    match the images.
-    """
-    width, height = image_size
-    camera_file = sequence.root / "camera.txt"
-    if camera_arg is not None:
-        spec = parse_camera(camera_arg)
-        preset = camera_arg.strip().lower()
-        if preset not in CAMERA_PRESETS:
-            spec = CameraSpec(spec.fx, spec.fy, spec.cx, spec.cy, width, height, spec.distortion)
-            return spec, f"--camera {camera_arg}", None
-        source = f"preset {preset} (--camera)"
-    elif camera_file.is_file():
-        spec = read_camera_file(camera_file)
-        if (spec.width, spec.height) != (width, height):
-            raise InputError(
-                f"{camera_file} is for {spec.width}x{spec.height} images, but "
-                f"{sequence.rgb_paths[0]} is {width}x{height}"
-            )
-        return spec, str(camera_file), None
-    else:
-        preset = sequence.camera_preset
-        spec = CAMERA_PRESETS[preset]
-        source = f"preset {preset} (from the folder name)"
-    if (spec.width, spec.height) == (width, height):
-        return spec, source, None
-    if spec.width * height != spec.height * width:
-        raise InputError(
-            f"images are {width}x{height} but camera {source} is for "
-            f"{spec.width}x{spec.height} (another aspect ratio); give --camera fx,fy,cx,cy"
-        )
-    warning = (
-        f"images are {width}x{height}: camera {source} scaled from {spec.width}x{spec.height}"
-    )
-    return _scaled(spec, width, height), source + f" scaled to {width}x{height}", warning
-
-
-def camera_list(spec: CameraSpec) -> List[Any]:
-    return [spec.fx, spec.fy, spec.cx, spec.cy, spec.width, spec.height,
-            None if spec.distortion is None else list(spec.distortion)]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -162,99 +68,6 @@ class StopSignals:
 
 
 # ------------------------------------------------------------------------------------------------
-# resume
-
-
-def run_settings(sequence: TumSequence, camera: CameraSpec, options: OdometryOptions) -> Dict:
-    """What must not change between an interrupted run and its resumption (JSON-ready).
-    The thread count is left out: it does not change the estimate."""
-    opts = options.to_dict()
-    opts["align"].pop("threads", None)
-    settings = {"sequence": str(sequence.root), "camera": camera_list(camera), "options": opts}
-    return json.loads(json.dumps(settings))
-
-
-def _differences(old: Any, new: Any, prefix: str = "") -> List[str]:
-    if isinstance(old, dict) and isinstance(new, dict):
-        out: List[str] = []
-        for key in sorted(set(old) | set(new)):
-            out += _differences(old.get(key), new.get(key), f"{prefix}{key}.")
-        return out
-    return [] if old == new else [f"{prefix[:-1]} ({old!r} -> {new!r})"]
-
-
-def _read_trajectory_lenient(path: Path) -> dio.Trajectory:
-    """The trajectory file without an unterminated last line (cut short by a crash)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read trajectory {path}: {exc}") from None
-    if text.endswith("\n") or not text:
-        return dio.read_trajectory(path, allow_empty=True)
-    with tempfile.TemporaryDirectory(prefix="densevo_resume_") as tmp:
-        copy = Path(tmp) / path.name
-        copy.write_text(text[: text.rfind("\n") + 1], encoding="utf-8")
-        return dio.read_trajectory(copy, allow_empty=True)
-
-
-def load_resume_state(
-    traj_path: Path, frames_path: Path, settings: Dict
-) -> Tuple[List[FrameResult], Optional[str]]:
-    """The results written by an earlier run, checked against its files and settings.
-    Returns ``(history, note)``; an empty history means "start from the beginning"."""
-    if not frames_path.exists():
-        if traj_path.exists():
-            raise InputError(
-                f"cannot resume: {traj_path} has no frames file {frames_path} (it holds the "
-                "exact poses needed to continue); run without --resume to start over"
-            )
-        return [], f"nothing to resume at {traj_path}; starting from the first frame"
-    stored, history = read_frames(frames_path)
-    diffs = _differences(stored, settings)
-    if diffs:
-        raise InputError(
-            f"cannot resume: {frames_path} was written with other settings: "
-            + "; ".join(diffs[:3]) + ("; ..." if len(diffs) > 3 else "")
-        )
-    if not history:
-        return [], None
-    if not traj_path.exists():
-        raise InputError(f"cannot resume: trajectory {traj_path} not found")
-    written = _read_trajectory_lenient(traj_path)
-    n = len(history)
-    if len(written) < n or any(
-        abs(a - r.timestamp) > 1e-6 for a, r in zip(written.timestamps[:n], history)
-    ):
-        raise InputError(
-            f"cannot resume: {traj_path} ({len(written)} poses) does not match {frames_path} "
-            f"({n} frames)"
-        )
-    return history, None
-
-
-def _open_outputs(
-    traj_path: Path, frames_path: Path, settings: Dict, history: List[FrameResult]
-) -> Tuple[TrajectoryWriter, FramesWriter]:
-    """Writers for both files, holding ``history`` already. For a resume, the files are rebuilt
-    from the exact history in temporary files that then replace the old ones, so the two files
-    agree line for line and an interruption during the rewrite loses nothing."""
-    if not history:
-        return TrajectoryWriter(traj_path), FramesWriter(frames_path, settings)
-    tmp_traj = traj_path.with_name(traj_path.name + ".resume.tmp")
-    tmp_frames = frames_path.with_name(frames_path.name + ".resume.tmp")
-    traj = TrajectoryWriter(tmp_traj)
-    frames = FramesWriter(tmp_frames, settings)
-    for r in history:
-        traj.write(r.timestamp, r.T_world_cam)
-        frames.write(r)
-    # The open descriptors follow the renamed files, so appending goes on in place.
-    os.replace(tmp_traj, traj_path)
-    os.replace(tmp_frames, frames_path)
-    traj.path, frames.path = traj_path, frames_path
-    return traj, frames
-
-
-# ------------------------------------------------------------------------------------------------
 # the run
 
 
@@ -262,7 +75,7 @@ def _open_outputs(
 class RunOutcome:
     status: int
     summary: Dict[str, Any]
-    evaluation: Optional[report.Evaluation]
+    evaluation: Optional[Evaluation]
 
 
 def _image_size(path: Path) -> Tuple[int, int]:
@@ -305,13 +118,9 @@ def track_and_report(
         err.write(f"densevo: {traj_path} already holds all {total} frames\n")
 
     progress = Progress(total - start, label, stream=err)
-    traj_writer, frames_writer = _open_outputs(traj_path, frames_path, settings, history)
-
     state = {"failed": 0, "next": start}
 
     def on_frame(r: FrameResult) -> None:
-        traj_writer.write(r.timestamp, r.T_world_cam)
-        frames_writer.write(r)
         state["failed"] += 0 if r.ok else 1
         state["next"] = r.index + 1
         progress.update(r.index + 1 - start, extra=f"{state['failed']} failed")
@@ -324,11 +133,12 @@ def track_and_report(
     interrupted_by_keyboard = False
     run = None
     try:
-        with traj_writer, frames_writer, stop:
+        with stop:
             try:
-                run = run_sequence(
-                    sequence, options, max_frames=max_frames, on_frame=on_frame, camera=camera,
-                    resume=history or None, on_skip=on_skip, should_stop=stop,
+                run = record_sequence(
+                    sequence, options, traj_path, camera=camera, settings=settings,
+                    history=history, max_frames=max_frames, on_frame=on_frame, on_skip=on_skip,
+                    should_stop=stop,
                 )
             except KeyboardInterrupt:
                 interrupted_by_keyboard = True
@@ -356,7 +166,7 @@ def track_and_report(
     )
     evaluation = None
     if sequence.groundtruth is not None and len(estimate):
-        evaluation = report.evaluate(sequence.groundtruth, estimate)
+        evaluation = evaluate(sequence.groundtruth, estimate)
     plots: List[str] = []
     if plot is not None and len(estimate):
         plots = [str(p) for p in report.write_plots(
@@ -377,15 +187,15 @@ def track_and_report(
         "skipped": skipped,
         "keyframes": sum(1 for r in results if r.keyframe),
         "resumed_from": start if history else None,
-        "fps": report.json_number(run.fps),
+        "fps": json_number(run.fps),
         "seconds": run.seconds,
-        "median_ms_per_frame": report.json_number(run.median_ms),
+        "median_ms_per_frame": json_number(run.median_ms),
         "has_groundtruth": sequence.groundtruth is not None,
     }
     if evaluation is not None:
-        summary.update(report.metrics_dict(evaluation))
+        summary.update(metrics_dict(evaluation))
     else:
-        summary.update(report.metrics_dict(report.Evaluation()))
+        summary.update(metrics_dict(Evaluation()))
     summary["plots"] = plots
     if not quiet:
         out = sys.stdout

@@ -12,6 +12,8 @@ import numpy as np
 from PIL import Image
 
 from densevo.errors import InputError
+from densevo.io.camera_file import CAMERA_FILE, write_camera_file
+from densevo.io.camera_presets import CameraSpec
 
 from .camera import Camera
 from .motion import (
@@ -281,10 +283,10 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
         f.writelines(f"{s:.6f} rgb/{n} {s:.6f} depth/{n}\n" for s, n in zip(stamps, names))
     _write_list(out / "groundtruth.txt", "ground truth trajectory", source,
                 "timestamp tx ty tz qx qy qz qw", gt_lines)
-    with open(out / "camera.txt", "w", encoding="ascii") as f:
-        f.write("# pinhole intrinsics of rgb/ and depth/ (registered), pixel centres at integers\n")
-        f.write("# fx fy cx cy width height\n")
-        f.write(f"{camera.fx:.6f} {camera.fy:.6f} {camera.cx:.6f} {camera.cy:.6f} {width} {height}\n")
+    write_camera_file(
+        out / CAMERA_FILE, CameraSpec(*camera.as_tuple()),
+        comments=["pinhole intrinsics of rgb/ and depth/ (registered), pixel centres at integers"],
+    )
     if brightness_change:
         _write_list(out / "exposure.txt", "global exposure applied before quantisation", source,
                     "timestamp gain offset  (pixel = gain * radiance + offset)", exp_lines)
