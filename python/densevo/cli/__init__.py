@@ -1,7 +1,8 @@
 """The ``densevo`` command line: ``run``, ``eval``, ``synth`` and ``demo``.
 
-Parsing and printing only; the work is done by :mod:`densevo.odometry`, :mod:`densevo.eval`,
-:mod:`densevo.synth` and :mod:`densevo.plot`. Error policy: bad input (any
+Parsing and printing only; the work is done by :mod:`densevo.options`, :mod:`densevo.runner`
+(with :mod:`densevo.odometry`), :mod:`densevo.io`, :mod:`densevo.eval`, :mod:`densevo.synth` and
+:mod:`densevo.plot`. Error policy: bad input (any
 :class:`densevo.DensevoError`, ``ValueError`` or ``OSError``) is reported as one line
 ``densevo: error: ...`` on stderr with exit status 1; usage errors exit with 2 (argparse);
 SIGINT / SIGTERM during ``run`` stop cleanly with 130 / 143; any other exception is a bug and is

@@ -12,9 +12,10 @@ from typing import Any, List
 
 from .. import io as dio
 from ..errors import DensevoError, InputError
+from ..io import resolve_camera
+from ..options import build_options
 from . import report
-from .config import build_options
-from .run import resolve_camera, track_and_report
+from .run import track_and_report
 from .synth_cmd import _positive_int, parse_size, render
 
 #: The demo fails when the ATE RMSE exceeds this (metres).

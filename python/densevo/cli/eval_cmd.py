@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 from ..errors import InputError
+from ..eval import evaluate, json_number, metrics_dict
 from ..io import read_trajectory
 from . import report
 
@@ -45,7 +46,7 @@ def eval_command(args: argparse.Namespace) -> int:
         raise InputError(f"--delta in frames must be a whole number, got {args.delta:g}")
     gt = read_trajectory(args.groundtruth)
     est = read_trajectory(args.estimate)
-    ev = report.evaluate(gt, est, delta=args.delta, delta_unit=unit, per_frame=True)
+    ev = evaluate(gt, est, delta=args.delta, delta_unit=unit, per_frame=True)
     if ev.ate is None:
         # Nothing to report at all: the files do not overlap in time (or are degenerate).
         raise InputError(ev.notes[0] if ev.notes else "ATE could not be computed")
@@ -61,11 +62,11 @@ def eval_command(args: argparse.Namespace) -> int:
             "delta": args.delta,
             "delta_unit": unit,
         }
-        obj.update(report.metrics_dict(ev))
+        obj.update(metrics_dict(ev))
         main_rpe = ev.rpe_seconds if unit == "seconds" else ev.rpe_frames
         if main_rpe is not None:
-            obj["rpe_trans_rmse_m"] = report.json_number(main_rpe.translation.rmse)
-            obj["rpe_rot_rmse_deg"] = report.json_number(main_rpe.rotation.rmse)
+            obj["rpe_trans_rmse_m"] = json_number(main_rpe.translation.rmse)
+            obj["rpe_rot_rmse_deg"] = json_number(main_rpe.rotation.rmse)
             obj["rpe_pairs"] = len(main_rpe.pairs)
         obj["notes"] = ev.notes
         obj["plots"] = plots
