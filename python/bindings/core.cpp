@@ -162,6 +162,52 @@ std::string fmt(double v) {
   return os.str();
 }
 
+// ---------------------------------------------------------------- Robust weight options
+// A weight function and its parameter (weight / weight_param, depth_weight / depth_weight_param)
+// are one setting, and the outcome must not depend on the order in which they are given: the
+// parameter is the function's conventional value (RobustWeight::defaultParam) until it is set,
+// and setting the function keeps a parameter that was set. "Set" is read from the value: a
+// parameter equal to the current function's default counts as not set. The keyword constructor
+// applies the functions first, so there the order never matters, not even for a parameter that
+// happens to equal a default.
+
+/// Sets the parameter of `w` (option `param_name`) after checking that it applies to w's function.
+void setWeightParam(RobustWeight& w, float p, const std::string& param_name, const std::string& weight_name) {
+  if (w.type == WeightFunction::L2) {
+    if (p != 0.f)
+      valueError(param_name + ": " + weight_name +
+                 " 'l2' has no parameter, got " + fmt(p) +
+                 " (give it with huber, laplace, cauchy, tukey or student_t, or leave it out)");
+    w.param = 0.f;
+    return;
+  }
+  RobustWeight next{w.type, p};
+  try {
+    next.validate();
+  } catch (const std::invalid_argument&) {
+    valueError(param_name + ": expected a finite value > 0 for " + weight_name + " '" + toString(w.type) +
+               "' (conventionally " + fmt(RobustWeight::defaultParam(w.type)) + "), got " + fmt(p));
+  }
+  w = next;
+}
+
+/// Sets the function of `w` (option `weight_name`) to `name`, keeping a parameter that was set.
+void setWeightFunction(RobustWeight& w, const std::string& name, const std::string& weight_name,
+                       const std::string& param_name) {
+  const WeightFunction t = parseWeightFunction(name);
+  const bool param_set = w.param != RobustWeight::defaultParam(w.type);
+  if (!param_set) {
+    w = RobustWeight::withDefaultParam(t);
+    return;
+  }
+  if (t == WeightFunction::L2)
+    valueError(weight_name + ": 'l2' has no parameter, but " + param_name + " is set to " + fmt(w.param) +
+               " for '" + toString(w.type) + "'; set it back to that function's default (" +
+               fmt(RobustWeight::defaultParam(w.type)) + ") first, or make new options with " + weight_name +
+               "='l2'");
+  w.type = t;  // the parameter that was set now belongs to the new function (any value > 0 fits)
+}
+
 std::string optionsRepr(const AlignOptions& o) {
   std::ostringstream os;
   os << "AlignOptions(levels=" << o.levels << ", finest_level=" << o.finest_level << ", threads=" << o.threads
@@ -308,17 +354,22 @@ NB_MODULE(_core, m) {
              // keyword arguments get exactly the conversions and checks of attribute access.
              AlignOptions tmp;
              nb::object obj = nb::cast(&tmp, nb::rv_policy::reference);
-             for (auto [k, v] : kwargs) {
-               const std::string key = nb::cast<std::string>(k);
-               if (key.rfind("_", 0) == 0 || !nb::hasattr(obj, key.c_str()) || key == "validate")
-                 valueError("AlignOptions: unknown option '" + key + "'");
-               try {
-                 nb::setattr(obj, key.c_str(), v);
-               } catch (const nb::python_error& e) {
-                 // A value of the wrong type: one ValueError naming the option.
-                 if (!e.matches(PyExc_TypeError)) throw;
-                 valueError("AlignOptions: option '" + key + "' got " + nb::cast<std::string>(nb::repr(v)) +
-                            " of type " + nb::type_name(v.type()).c_str());
+             // Two passes: the weight functions first, then everything else, so that a parameter
+             // given with a function is that function's, whatever the order of the keywords.
+             for (const bool weights : {true, false}) {
+               for (auto [k, v] : kwargs) {
+                 const std::string key = nb::cast<std::string>(k);
+                 if ((key == "weight" || key == "depth_weight") != weights) continue;
+                 if (key.rfind("_", 0) == 0 || !nb::hasattr(obj, key.c_str()) || key == "validate")
+                   valueError("AlignOptions: unknown option '" + key + "'");
+                 try {
+                   nb::setattr(obj, key.c_str(), v);
+                 } catch (const nb::python_error& e) {
+                   // A value of the wrong type: one ValueError naming the option.
+                   if (!e.matches(PyExc_TypeError)) throw;
+                   valueError("AlignOptions: option '" + key + "' got " + nb::cast<std::string>(nb::repr(v)) +
+                              " of type " + nb::type_name(v.type()).c_str());
+                 }
                }
              }
              tmp.validate();
@@ -339,15 +390,14 @@ NB_MODULE(_core, m) {
       .def_rw("lm_lambda_down", &AlignOptions::lm_lambda_down)
       .def_rw("lm_max_lambda", &AlignOptions::lm_max_lambda)
       .def_prop_rw("weight", [](const AlignOptions& o) { return std::string(toString(o.weight.type)); },
-                   [](AlignOptions& o, const std::string& s) {
-                     o.weight.type = parseWeightFunction(s);
-                     o.weight.param = RobustWeight::defaultParam(o.weight.type);
-                   },
-                   "Weight function of the photometric term: l2, huber, laplace, cauchy, tukey, student_t. Setting "
-                   "it resets weight_param to that function's default.")
+                   [](AlignOptions& o, const std::string& s) { setWeightFunction(o.weight, s, "weight", "weight_param"); },
+                   "Weight function of the photometric term: l2, huber, laplace, cauchy, tukey, student_t. "
+                   "weight_param is the function's default until it is set; setting the function keeps a "
+                   "weight_param that was set, in whichever order the two are given.")
       .def_prop_rw("weight_param", [](const AlignOptions& o) { return o.weight.param; },
-                   [](AlignOptions& o, float p) { o.weight.param = p; },
-                   "Huber k, Cauchy c, Tukey c, Student-t nu, Laplace eps.")
+                   [](AlignOptions& o, float p) { setWeightParam(o.weight, p, "weight_param", "weight"); },
+                   "Parameter of weight: Huber k, Cauchy c, Tukey c, Student-t nu, Laplace eps (finite, > 0); "
+                   "l2 has none (0). Defaults: 1.345, 2.3849, 4.6851, 5, 0.01.")
       .def_prop_rw("scale_estimator", [](const AlignOptions& o) { return std::string(toString(o.scale.type)); },
                    [](AlignOptions& o, const std::string& s) { o.scale.type = parseScaleEstimator(s); },
                    "Scale of the photometric residuals: student_t (iterative, Kerl et al. 2013), mad, fixed.")
@@ -357,11 +407,14 @@ NB_MODULE(_core, m) {
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
       .def_prop_rw("depth_weight", [](const AlignOptions& o) { return std::string(toString(o.depth_weight.type)); },
                    [](AlignOptions& o, const std::string& s) {
-                     o.depth_weight.type = parseWeightFunction(s);
-                     o.depth_weight.param = RobustWeight::defaultParam(o.depth_weight.type);
-                   })
+                     setWeightFunction(o.depth_weight, s, "depth_weight", "depth_weight_param");
+                   },
+                   "Weight function of the depth term (as weight; depth_weight_param is its parameter).")
       .def_prop_rw("depth_weight_param", [](const AlignOptions& o) { return o.depth_weight.param; },
-                   [](AlignOptions& o, float p) { o.depth_weight.param = p; })
+                   [](AlignOptions& o, float p) {
+                     setWeightParam(o.depth_weight, p, "depth_weight_param", "depth_weight");
+                   },
+                   "Parameter of depth_weight (as weight_param).")
       .def_prop_rw("depth_scale_estimator", [](const AlignOptions& o) { return std::string(toString(o.depth_scale.type)); },
                    [](AlignOptions& o, const std::string& s) { o.depth_scale.type = parseScaleEstimator(s); })
       .def_prop_rw("prior_information", [](const AlignOptions& o) { return o.prior_information; },
