@@ -22,12 +22,15 @@ from densevo.io import (
     parse_camera,
     preset_for_folder,
     quaternion_to_rotation,
+    read_camera_file,
     read_depth,
     read_file_list,
     read_frame_pair,
     read_rgb,
     read_trajectory,
     rotation_to_quaternion,
+    scale_camera,
+    write_camera_file,
     write_trajectory,
 )
 
@@ -270,6 +273,38 @@ def test_parse_camera_numbers():
 def test_parse_camera_rejects(text):
     with pytest.raises(InputError, match="camera"):
         parse_camera(text)
+
+
+# --------------------------------------------------------------------------------------------
+# camera.txt
+
+
+def test_camera_file_round_trip(tmp_path):
+    plain = CameraSpec(525.0, 525.0, 319.5, 239.5, 640, 480)
+    path = write_camera_file(tmp_path / "camera.txt", plain, comments=["a note"])
+    lines = path.read_text().splitlines()
+    assert lines == ["# a note", "# fx fy cx cy width height",
+                     "525.000000 525.000000 319.500000 239.500000 640 480"]
+    assert read_camera_file(path) == plain
+    fr1 = CAMERA_PRESETS["fr1"]
+    assert read_camera_file(write_camera_file(tmp_path / "fr1.txt", fr1)) == fr1  # distortion
+
+
+@pytest.mark.parametrize("text", ["", "# only a comment\n", "1 2 3 4 640\n",
+                                  "525 525 319.5 239.5 640.5 480\n", "a b c d 640 480\n",
+                                  "525 nan 319.5 239.5 640 480\n", "-1 525 319.5 239.5 640 480\n"])
+def test_read_camera_file_rejects_with_the_file_named(tmp_path, text):
+    path = tmp_path / "camera.txt"
+    path.write_text(text)
+    with pytest.raises(InputError, match="camera.txt"):
+        read_camera_file(path)
+
+
+def test_scale_camera_keeps_the_image_corner_fixed():
+    half = scale_camera(CAMERA_PRESETS["ros"], 320, 240)
+    assert (half.width, half.height) == (320, 240)
+    assert half.fx == pytest.approx(262.5) and half.cx == pytest.approx(159.5)
+    assert half.distortion == CAMERA_PRESETS["ros"].distortion
 
 
 # --------------------------------------------------------------------------------------------
