@@ -378,6 +378,43 @@ def test_resume_gives_the_uninterrupted_result(synth_seq, synth_dir, mode):
         np.testing.assert_array_equal(a.covariance, b.covariance)
 
 
+def test_record_sequence_writes_files_that_resume_exactly(synth_seq, synth_dir, tmp_path,
+                                                          frame_run):
+    """The library path of ``densevo run``: the trajectory and the per-frame resume file are
+    written as the frames are tracked, and a run cut short continues from them to the result of
+    the uninterrupted run."""
+    from densevo.io import CameraSpec, load_resume_state, read_frames, read_trajectory
+    from densevo.io import run_settings, sidecar_path
+    from densevo.runner import record_sequence
+
+    cam = camera_of(synth_dir)
+    spec = CameraSpec(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height)
+    opts = OdometryOptions(mode="frame")
+    settings = run_settings(synth_seq, spec, opts)
+    traj = tmp_path / "est.txt"
+    seen = []
+    part = record_sequence(synth_seq, opts, traj, camera=spec, settings=settings, max_frames=8,
+                           on_frame=lambda r: seen.append(len(read_frames(sidecar_path(traj))[1])))
+    assert seen == list(range(1, 9))  # each row is on disk when on_frame runs
+    stored, rows = read_frames(sidecar_path(traj))
+    assert stored == settings and len(rows) == 8 and len(read_trajectory(traj)) == 8
+    np.testing.assert_array_equal(poses(rows), poses(part.results))
+
+    history, note = load_resume_state(traj, sidecar_path(traj), settings)
+    assert note is None and len(history) == 8
+    rest = record_sequence(synth_seq, opts, traj, camera=spec, settings=settings,
+                           history=history)
+    assert rest.tracked == FRAMES - 8
+    np.testing.assert_array_equal(poses(rest.results), poses(frame_run.results))
+    _, rows = read_frames(sidecar_path(traj))
+    np.testing.assert_array_equal(poses(rows), poses(frame_run.results))
+    assert len(read_trajectory(traj)) == FRAMES
+
+    other = OdometryOptions(mode="keyframe")
+    with pytest.raises(InputError, match="other settings"):
+        load_resume_state(traj, sidecar_path(traj), run_settings(synth_seq, spec, other))
+
+
 def test_restore_checks_its_input(synth_dir):
     odo = Odometry(camera_of(synth_dir))
     with pytest.raises(InputError, match="empty history"):
