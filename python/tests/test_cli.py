@@ -115,13 +115,15 @@ def test_run_json_plot_and_sidecar(seq_dir, tmp_path, capsys):
     assert "tracked 20 frames" in err and "fps" in err and "\r" not in err
 
 
-def test_run_text_output_and_default_path(seq_dir, tmp_path, capsys):
+def test_run_text_output_and_default_results_folder(seq_dir, tmp_path, capsys):
     code, out, err = cli(capsys, "run", seq_dir, "--max-frames", 5)
     assert code == 0, err
-    default = tmp_path / "room.densevo.txt"
-    assert len(read_trajectory(default)) == 5
+    folders = [p for p in (tmp_path / "results").iterdir() if p.name != "latest"]
+    assert len(folders) == 1 and folders[0].name.startswith("room_")
+    assert len(read_trajectory(folders[0] / "trajectory.txt")) == 5
     assert "ATE RMSE:" in out and "RPE per frame:" in out and "mm" in out
-    assert not any(p.name.endswith(".densevo.txt") for p in seq_dir.iterdir())
+    assert f"results: {folders[0]}" in out
+    assert not any(p.name.endswith(".txt") and "densevo" in p.name for p in seq_dir.iterdir())
 
 
 def test_run_config_and_overrides(seq_dir, tmp_path, capsys):

@@ -1,7 +1,8 @@
-"""A minimal progress bar on stderr.
+"""Progress on stderr, drawn by tqdm.
 
-On a terminal the bar is redrawn in place (at most ten times a second); when stderr is a file or a
-pipe nothing is drawn while running, so logs get only the final summary line.
+tqdm (a small, dependency-free, widely kept library) draws the bar only when the stream is a
+terminal; when stderr is a file or a pipe, or the command prints JSON, nothing is drawn, so logs
+get only the final summary line. Messages go above the bar with ``tqdm.write``.
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import sys
 import time
 from typing import Optional, TextIO
 
-_BAR_WIDTH = 24
+from tqdm import tqdm
+
 _REDRAW_SECONDS = 0.1
 
 
@@ -36,8 +38,10 @@ class Progress:
         self.interactive = interactive
         self.done = 0
         self._start = time.perf_counter()
-        self._last_draw = 0.0
-        self._drawn = 0
+        self._bar: Optional[tqdm] = None
+        if interactive:
+            self._bar = tqdm(total=self.total, desc=label, unit=f" {unit}", file=self.stream,
+                             mininterval=_REDRAW_SECONDS, leave=False, dynamic_ncols=True)
 
     @property
     def rate(self) -> float:
@@ -46,44 +50,40 @@ class Progress:
         return self.done / elapsed if elapsed > 0 else 0.0
 
     def update(self, done: int, extra: str = "", force: bool = False) -> None:
-        """Set the number of items done; redraw when interactive and due."""
+        """Set the number of items done; the bar redraws at most ten times a second."""
+        step = int(done) - self.done
         self.done = int(done)
-        if not self.interactive:
+        if self._bar is None:
             return
-        now = time.perf_counter()
-        if not force and now - self._last_draw < _REDRAW_SECONDS and self.done < self.total:
-            return
-        self._last_draw = now
-        frac = min(1.0, self.done / self.total) if self.total else 1.0
-        filled = int(round(frac * _BAR_WIDTH))
-        bar = "#" * filled + "-" * (_BAR_WIDTH - filled)
-        rate = self.rate
-        eta = ""
-        if rate > 0 and self.done < self.total:
-            eta = f" eta {(self.total - self.done) / rate:4.0f} s"
-        text = f"{self.label} [{bar}] {self.done}/{self.total} {rate:5.1f} fps{eta}"
-        if extra:
-            text += f" {extra}"
-        self._write("\r" + text.ljust(self._drawn))
-        self._drawn = len(text)
+        try:
+            if extra:
+                self._bar.set_postfix_str(extra, refresh=False)
+            self._bar.update(step)
+            if force:
+                self._bar.refresh()
+        except (OSError, ValueError):
+            pass  # a closed or broken stderr must not stop the computation
 
     def note(self, text: str) -> None:
         """Print a whole line (e.g. a warning) without garbling the bar."""
-        self._clear()
-        self._write(text + "\n")
-        if self.interactive and self.done:
-            self.update(self.done, force=True)
+        if self._bar is not None:
+            try:
+                self._bar.write(text, file=self.stream)
+            except (OSError, ValueError):
+                pass
+        else:
+            self._write(text + "\n")
 
     def close(self, final_line: Optional[str] = None) -> None:
         """Remove the bar and print ``final_line`` (also when not interactive)."""
-        self._clear()
+        if self._bar is not None:
+            try:
+                self._bar.close()
+            except (OSError, ValueError):
+                pass
+            self._bar = None
         if final_line:
             self._write(final_line + "\n")
-
-    def _clear(self) -> None:
-        if self.interactive and self._drawn:
-            self._write("\r" + " " * self._drawn + "\r")
-            self._drawn = 0
 
     def _write(self, text: str) -> None:
         try:

@@ -18,7 +18,7 @@ from .. import io as dio
 from ..errors import InputError
 from ..io import CAMERA_PRESETS, CameraSpec, TrajectoryWriter, TumSequence, parse_camera
 from ..odometry import FrameResult, OdometryOptions, run_sequence
-from . import report
+from . import inputs, report, results
 from .config import build_options, read_config
 from .progress import Progress
 from .sidecar import FramesWriter, read_frames, sidecar_path
@@ -304,7 +304,7 @@ def track_and_report(
     if history and start >= total:
         err.write(f"densevo: {traj_path} already holds all {total} frames\n")
 
-    progress = Progress(total - start, label, stream=err)
+    progress = Progress(total - start, label, stream=err, interactive=False if quiet else None)
     traj_writer, frames_writer = _open_outputs(traj_path, frames_path, settings, history)
 
     state = {"failed": 0, "next": start}
@@ -435,14 +435,17 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
             "groundtruth.txt the ATE and RPE are printed."
         ),
     )
-    p.add_argument("sequence", type=Path, help="TUM-layout folder (rgb.txt, depth.txt, ...)")
+    p.add_argument("sequence", type=Path,
+                   help="TUM, ICL-NUIM or 7-Scenes folder, ROS bag (.bag, .db3, .mcap) or "
+                        "RealSense recording")
     p.add_argument("-o", "--output", type=Path, default=None,
-                   help="trajectory file (default: ./<sequence name>.densevo.txt)")
+                   help="trajectory file (default: a folder results/<sequence>_<time>/ with "
+                        "trajectory, per-frame CSV, options, metrics and plots)")
     p.add_argument("--camera", default=None,
                    help="preset (fr1, fr2, fr3, ros) or fx,fy,cx,cy[,k1,k2,p1,p2,k3] "
                         "(default: camera.txt in the folder, else the folder name's preset)")
     p.add_argument("--depth-scale", type=_positive_float, default=None,
-                   help="depth PNG units per metre (default 5000)")
+                   help="depth image units per metre (default: from the data or its layout)")
     p.add_argument("--mode", choices=("frame", "keyframe"), default=None,
                    help="align with the previous frame or with a keyframe")
     p.add_argument("--max-frames", type=_positive_int, default=None,
@@ -457,6 +460,7 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                    help="threads of each alignment")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its trajectory and frames file")
+    inputs.add_arguments(p)
     p.set_defaults(func=run_command)
 
 
@@ -469,19 +473,49 @@ def run_command(args: argparse.Namespace) -> int:
         config, source=f"config {args.config}" if args.config else "options",
         overrides={"mode": args.mode, "depth_scale": args.depth_scale, "threads": args.threads},
     )
-    sequence = dio.load_sequence(args.sequence)
-    camera, camera_source, warning = resolve_camera(
-        sequence, args.camera, _image_size(sequence.rgb_paths[0])
+    # -- input through a dataloader (densevo.io.loaders; see cli/inputs.py) ------------------
+    opened = inputs.open_input(
+        args, options,
+        depth_scale_given=args.depth_scale is not None or inputs.config_sets_depth_scale(config),
+        tum_camera=resolve_camera, image_size=_image_size,
     )
-    if warning:
-        sys.stderr.write(f"densevo: warning: {warning}\n")
-    traj_path = args.output if args.output is not None else (
-        Path.cwd() / f"{sequence.root.name}.densevo.txt"
-    )
-    outcome = track_and_report(
-        sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
-        resume=args.resume, plot=args.plot, quiet=args.json,
-    )
+    try:
+        sequence, camera, camera_source = opened.sequence, opened.camera, opened.camera_source
+        for warning in opened.warnings:
+            sys.stderr.write(f"densevo: warning: {warning}\n")
+        # -- output: -o as before, else a results folder (cli/results.py) -------------------
+        folder = None
+        if args.output is not None:
+            traj_path = args.output
+        else:
+            folder = _results_folder(args, opened.name)
+            traj_path = folder / results.TRAJECTORY_NAME
+        plot = args.plot if args.plot is not None or folder is None else folder / "trajectory.png"
+        outcome = track_and_report(
+            sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
+            resume=args.resume, plot=plot, quiet=args.json,
+        )
+        outcome.summary["dataloader"] = opened.loader
+        if folder is not None and outcome.status == 0:
+            outcome.summary["results"] = str(folder)
+            outcome.summary.update(results.write_results(
+                folder, traj_path, options.to_dict(), outcome.summary))
+            if not args.json:
+                sys.stdout.write(f"results: {folder}\n")
+    finally:
+        inputs.close_input(opened)
     if outcome.status == 0 and args.json:
         report.print_json(outcome.summary)
     return outcome.status
+
+
+def _results_folder(args: argparse.Namespace, name: str) -> Path:
+    """A new results folder, or with --resume the one ``results/latest`` points to."""
+    base = Path.cwd() / "results"
+    if args.resume:
+        latest = results.latest_folder(base)
+        if latest is None:
+            raise InputError(f"--resume without -o continues {base / 'latest'}, which does not "
+                             "exist; give -o with the trajectory to continue")
+        return latest
+    return results.new_results_folder(base, name)
