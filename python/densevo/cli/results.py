@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..io import read_trajectory
 
-__all__ = ["TRAJECTORY_NAME", "dump_toml", "latest_folder", "new_results_folder",
+__all__ = ["TRAJECTORY_NAME", "config_dict", "dump_toml", "latest_folder", "new_results_folder",
            "write_results"]
 
 TRAJECTORY_NAME = "trajectory.txt"
@@ -77,6 +77,15 @@ def latest_folder(base: Path) -> Optional[Path]:
 # TOML
 
 
+def config_dict(options: Any) -> Dict[str, Any]:
+    """``options.to_dict()`` as a config file holds it: without ``align.prior_information``,
+    which the odometry derives from its own ``prior_information`` and ``use_prior`` (a config
+    key of that name always sets the odometry's)."""
+    values = options.to_dict()
+    values["align"] = {k: v for k, v in values["align"].items() if k != "prior_information"}
+    return values
+
+
 def _toml_key(key: str) -> str:
     return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
 
@@ -122,7 +131,7 @@ def dump_toml(values: Mapping[str, Any], header: str = "") -> str:
 # the files of a finished run
 
 
-def write_results(folder: Path, traj_path: Path, options_dict: Mapping[str, Any],
+def write_results(folder: Path, traj_path: Path, options: Any,
                   summary: Mapping[str, Any]) -> Dict[str, str]:
     """Write ``trajectory.npy``, ``timestamps.npy``, ``options.toml`` and ``metrics.json`` into
     ``folder`` beside the trajectory. Returns ``{kind: path}`` of the files written."""
@@ -132,7 +141,7 @@ def write_results(folder: Path, traj_path: Path, options_dict: Mapping[str, Any]
     np.save(folder / "timestamps.npy", np.asarray(estimate.timestamps, dtype=np.float64))
     written["poses"] = str(folder / "trajectory.npy")
     (folder / "options.toml").write_text(
-        dump_toml(options_dict, "densevo run options (densevo run --config reads this file)"),
+        dump_toml(config_dict(options), "densevo run options (densevo run --config reads this file)"),
         encoding="utf-8")
     written["options"] = str(folder / "options.toml")
     keys = ("sequence", "dataloader", "frames", "total", "failures", "skipped", "keyframes",

@@ -499,7 +499,7 @@ def run_command(args: argparse.Namespace) -> int:
         if folder is not None and outcome.status == 0:
             outcome.summary["results"] = str(folder)
             outcome.summary.update(results.write_results(
-                folder, traj_path, options.to_dict(), outcome.summary))
+                folder, traj_path, options, outcome.summary))
             if not args.json:
                 sys.stdout.write(f"results: {folder}\n")
     finally:
