@@ -450,3 +450,98 @@ def _retag_depth(src: Path, dst: Path) -> None:
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.msgtype, typestore=store)
             writer.write(conns[c.topic], t, store.serialize_ros1(msg, c.msgtype))
+
+
+# ------------------------------------------------------------------------------------------------
+# RealSense
+
+
+def write_realsense(path: Path, room: Path, depth_units: float = 1e-4, depth_half: bool = False):
+    """Record ``room``'s frames through a software device (no camera needed). With
+    ``depth_half`` the depth stream has half the resolution (so it must be registered)."""
+    rs = pytest.importorskip("pyrealsense2", reason="pyrealsense2 (extra 'realsense') is absent")
+    seq = load_sequence(room)
+    fx, fy, cx, cy, w, h = np.loadtxt(room / "camera.txt")
+    w, h = int(w), int(h)
+    dev = rs.software_device()
+    depth_sensor, colour_sensor = dev.add_sensor("Depth"), dev.add_sensor("Color")
+
+    def stream(kind, uid, bpp, fmt, scale):
+        i = rs.intrinsics()
+        i.width, i.height = int(w * scale), int(h * scale)
+        i.fx, i.fy = fx * scale, fy * scale
+        i.ppx, i.ppy = (cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5
+        i.model, i.coeffs = rs.distortion.none, [0.0] * 5
+        v = rs.video_stream()
+        v.type, v.index, v.uid, v.width, v.height = kind, 0, uid, i.width, i.height
+        v.fps, v.bpp, v.fmt, v.intrinsics = 30, bpp, fmt, i
+        return v
+
+    dscale = 0.5 if depth_half else 1.0
+    dp = depth_sensor.add_video_stream(stream(rs.stream.depth, 0, 2, rs.format.z16, dscale))
+    cp = colour_sensor.add_video_stream(stream(rs.stream.color, 1, 3, rs.format.rgb8, 1.0))
+    depth_sensor.add_read_only_option(rs.option.depth_units, depth_units)
+    extrinsics = rs.extrinsics()
+    extrinsics.rotation, extrinsics.translation = [1, 0, 0, 0, 1, 0, 0, 0, 1], [0, 0, 0]
+    dp.register_extrinsics_to(cp, extrinsics)
+    recorder = rs.recorder(str(path), dev)
+    depth_sensor.open(dp)
+    colour_sensor.open(cp)
+    depth_sensor.start(lambda f: None)
+    colour_sensor.start(lambda f: None)
+    written = {}
+    for k in range(len(seq)):
+        rgb, depth = seq.read_frame(k)
+        metres = depth.astype(np.float64) / 5000.0
+        if depth_half:
+            # Half-size pixel (u, v) looks along full-size (2u + 0.5, 2v + 0.5): sampling
+            # (2u, 2v) is half a full-size pixel off, which the tolerances below allow for.
+            metres = metres[::2, ::2]
+        raw = np.round(metres / depth_units).astype(np.uint16)
+        stamp = 1000.0 * float(seq.timestamps[k])
+        written[round(stamp, 3)] = (rgb, raw)
+        for sensor, prof, arr, bpp in ((depth_sensor, dp, raw, 2), (colour_sensor, cp, rgb, 3)):
+            f = rs.software_video_frame()
+            f.pixels = np.ascontiguousarray(arr)
+            f.bpp, f.stride = bpp, arr.shape[1] * bpp
+            f.timestamp, f.domain = stamp, rs.timestamp_domain.hardware_clock
+            f.frame_number, f.profile = k, prof.as_video_stream_profile()
+            if sensor is depth_sensor:
+                f.depth_units = depth_units
+            sensor.on_video_frame(f)
+    for sensor in (depth_sensor, colour_sensor):
+        sensor.stop()
+        sensor.close()
+    del recorder
+    return path, written
+
+
+def test_realsense_recording_round_trip(room, tmp_path, capsys):
+    path, written = write_realsense(tmp_path / "rec.db3", room)
+    assert loaders.detect(path) == "realsense"
+    with loaders.open_sequence(path) as rec:
+        # Frames that the playback delivers come back exactly; not every one need come back.
+        assert 2 <= len(rec) <= FRAMES
+        assert rec.depth_scale == 10000.0 and "depth units" in rec.depth_scale_source
+        assert (rec.camera.fx, rec.camera.cx, rec.camera.width) == (262.5, 159.5, 320)
+        for k in range(len(rec)):
+            rgb, depth = rec.read_frame(k)
+            ref_rgb, ref_raw = written[round(1000.0 * rec.timestamps[k], 3)]
+            assert np.array_equal(rgb, ref_rgb) and np.array_equal(depth, ref_raw)
+    summary, _ = _run_json(capsys, "run", path, "-o", tmp_path / "rs.txt")
+    assert summary["dataloader"] == "realsense" and summary["failures"] == 0
+
+
+def test_realsense_depth_of_another_resolution_is_registered(room, tmp_path):
+    path, written = write_realsense(tmp_path / "half.db3", room, depth_units=1e-3,
+                                    depth_half=True)
+    with loaders.open_sequence(path, "realsense") as rec:
+        assert rec.registered and rec.depth_scale == 1000.0 and len(rec) >= 2
+        rgb, depth = rec.read_frame(len(rec) - 1)
+        assert depth.shape == rgb.shape[:2] == (240, 320)
+        # Every other pixel receives a depth; there it agrees with the full-size depth.
+        k = int(np.argmin(np.abs(load_sequence(room).timestamps - rec.timestamps[-1])))
+        full = load_sequence(room).read_frame(k)[1].astype(np.float64) / 5.0  # mm
+        hit = depth > 0
+        assert 0.2 < hit.mean() < 0.3
+        assert np.median(np.abs(depth[hit] - full[hit])) < 20.0  # mm

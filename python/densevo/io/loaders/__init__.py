@@ -10,8 +10,8 @@ name           input                                                   module
 ``realsense``  RealSense recording (``.bag``, ``.db3``) via pyrealsense2  :mod:`.realsense`
 =============  ======================================================  =========================
 
-:func:`detect` picks the loader from the input (a ``.bag`` is tried as a RealSense recording
-only when asked for with ``realsense``, as both are ROS 1 bags); :func:`open_sequence` opens it.
+:func:`detect` picks the loader from the input (a RealSense recording is a ROS bag whose topics
+are librealsense's); :func:`open_sequence` opens it.
 Every loader gives the interface of :class:`densevo.io.TumSequence` (see :mod:`.base`), so the
 sequence runner, resuming and the benchmarks work on any of them unchanged.
 """
@@ -28,6 +28,7 @@ from ..tum import DEPTH_SCALE, TumSequence, load_sequence
 from .base import FrameSource, median_depth_m, plausible_depth_warning, scaled_camera
 from .frames import FramesFolder, looks_like_frames
 from .icl import IclSequence, looks_like_icl
+from .realsense import looks_like_realsense
 from .rosbag import RosBag, looks_like_rosbag
 
 __all__ = [
@@ -87,12 +88,15 @@ LOADERS: Dict[str, Callable[..., AnySequence]] = {
 
 
 def detect(path: PathLike) -> str:
-    """The name of the loader for ``path``: ``frames`` for a folder of ``frame-*.color.*``,
-    ``ros`` for a ``.bag`` / ``.db3`` / ``.mcap`` file or a ROS 2 bag folder, ``icl`` for a TUM
-    folder named like ICL-NUIM's, else ``tum``."""
+    """The name of the loader for ``path``: ``realsense`` for a ``.bag`` / ``.db3`` whose topics
+    are librealsense's (``/device_0/...``), ``ros`` for other ``.bag`` / ``.db3`` / ``.mcap``
+    files and ROS 2 bag folders, ``frames`` for a folder of ``frame-*.color.*``, ``icl`` for a
+    TUM folder named like ICL-NUIM's, else ``tum``."""
     p = Path(path)
     if not p.exists():
         raise InputError(f"input not found: {p}")
+    if looks_like_realsense(p):
+        return "realsense"
     if looks_like_rosbag(p):
         return "ros"
     if p.is_file():
