@@ -4,6 +4,8 @@
   image readers.
 - :mod:`densevo.io.camera_presets`: :class:`CameraSpec`, the TUM presets and ``parse_camera``.
 - :mod:`densevo.io.trajectory`: :class:`Trajectory`, TUM trajectory files and quaternions.
+- :mod:`densevo.io.loaders`: dataloaders chosen from the input (TUM, ICL-NUIM, 7-Scenes frames,
+  ROS bags, RealSense recordings), all with :class:`TumSequence`'s interface.
 """
 
 from .camera_presets import CAMERA_PRESETS, CameraSpec, parse_camera, preset_for_folder
