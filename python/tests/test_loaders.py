@@ -320,7 +320,7 @@ def _ros_messages(store, room: Path, colour: str, depth_encoding: str, stamp_off
 
 def write_bag(path: Path, room: Path, version: int, colour="rgb8", depth_encoding="16UC1",
               storage="sqlite3", stamp_offsets=None, log_shuffle=False, skip_topics=()):
-    rosbags = pytest.importorskip("rosbags")  # noqa: F841 - the reader needs it too
+    pytest.importorskip("rosbags", reason="rosbags (extra 'ros') is absent")
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if version == 1 else Stores.ROS2_HUMBLE)

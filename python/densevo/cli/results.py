@@ -137,11 +137,13 @@ def write_results(folder: Path, traj_path: Path, options: Any,
     ``folder`` beside the trajectory. Returns ``{kind: path}`` of the files written."""
     written: Dict[str, str] = {}
     estimate = read_trajectory(traj_path, allow_empty=True)
-    np.save(folder / "trajectory.npy", np.asarray(estimate.poses, dtype=np.float64).reshape(-1, 4, 4))
+    poses = np.asarray(estimate.poses, dtype=np.float64).reshape(-1, 4, 4)
+    np.save(folder / "trajectory.npy", poses)
     np.save(folder / "timestamps.npy", np.asarray(estimate.timestamps, dtype=np.float64))
     written["poses"] = str(folder / "trajectory.npy")
     (folder / "options.toml").write_text(
-        dump_toml(config_dict(options), "densevo run options (densevo run --config reads this file)"),
+        dump_toml(config_dict(options),
+                  "densevo run options (densevo run --config reads this file)"),
         encoding="utf-8")
     written["options"] = str(folder / "options.toml")
     keys = ("sequence", "dataloader", "frames", "total", "failures", "skipped", "keyframes",

@@ -8,9 +8,12 @@ Layout::
     <folder>/camera-intrinsics.txt    optional: the 3x3 matrix K (tsdf-fusion keeps it in the
                                       folder above the frames, which is looked at too)
 
-7-Scenes (Shotton et al., CVPR 2013; https://www.microsoft.com/en-us/research/project/rgb-d-dataset-7-scenes/)
-ships no intrinsics file; its page gives the Kinect's "principal point (320, 240), focal length
-(585, 585)", used here as the fallback, with a warning. Neither dataset stores timestamps: frame
+7-Scenes (Shotton et al., CVPR 2013;
+https://www.microsoft.com/en-us/research/project/rgb-d-dataset-7-scenes/) ships no intrinsics
+file; its page gives the default intrinsics its KinectFusion pipeline used for the depth camera,
+principal point (320, 240) and focal length (585, 585), used here as the fallback, with a
+warning (that page also says colour and depth are not calibrated against each other, so
+7-Scenes frames are tracked as if registered). Neither dataset stores timestamps: frame
 ``k`` gets ``k / 30`` s (both were recorded with a 30 Hz Kinect). Depth in millimetres means a
 depth scale of 1000 units per metre (the 7-Scenes page and tsdf-fusion's README).
 """
@@ -32,7 +35,7 @@ from .base import FrameSource, scaled_camera
 
 __all__ = ["SEVEN_SCENES_CAMERA", "FramesFolder", "looks_like_frames", "read_intrinsics_matrix"]
 
-#: 7-Scenes' published Kinect intrinsics (dataset page): fx = fy = 585, (cx, cy) = (320, 240).
+#: 7-Scenes' published (depth) intrinsics (dataset page): fx = fy = 585, (cx, cy) = (320, 240).
 SEVEN_SCENES_CAMERA = CameraSpec(585.0, 585.0, 320.0, 240.0, 640, 480)
 DEPTH_SCALE_MM = 1000.0
 FRAME_RATE_HZ = 30.0

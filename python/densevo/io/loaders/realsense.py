@@ -5,9 +5,12 @@ The recording is played back once, not in real time (every recorded frame is del
 long decoding takes), through the sensors' callbacks; colour and depth frames are collected by
 their own timestamps and paired with TUM's association rule, so a frame that does not come back
 only loses its pair. When the depth stream's intrinsics differ from the colour stream's, depth is
-registered to the colour camera (:class:`_Registration`). The depth scale comes from the device (its depth units in
-metres; the scale is their inverse), the intrinsics from the colour stream profile. Decoded
-frames are kept in a temporary folder (``.npy``), removed by :meth:`close`.
+registered to the colour camera (:class:`_Registration`). The depth scale comes from the device
+(its depth units in metres; the scale is their inverse), the intrinsics from the colour stream
+profile. Decoded frames are kept in a temporary folder (``.npy``), removed by :meth:`close`.
+
+librealsense 2.59 records only ``.db3``; reading a ``.bag`` of an earlier version goes through the
+same playback, but this version cannot write one to test it.
 """
 
 from __future__ import annotations
@@ -64,7 +67,8 @@ class RealSenseRecording(FrameSource):
             import pyrealsense2 as rs
         except ImportError:
             raise InputError(
-                "reading RealSense recordings needs pyrealsense2: pip install \"densevo[realsense]\""
+                "reading RealSense recordings needs pyrealsense2: "
+                "pip install \"densevo[realsense]\""
             ) from None
         p = Path(path)
         if not p.is_file():
@@ -235,7 +239,8 @@ class _Registration:
         inside = (u >= 0) & (u < ci.width) & (v >= 0) & (v < ci.height)
         u, v, zc = u[inside], v[inside], p[inside, 2]
         order = np.argsort(-zc)  # far first, so that the nearest is written last
-        out[v[order], u[order]] = np.clip(np.round(zc[order] / self.units), 0, 0xFFFF).astype(np.uint16)
+        raw_out = np.clip(np.round(zc[order] / self.units), 0, 0xFFFF).astype(np.uint16)
+        out[v[order], u[order]] = raw_out
         return out
 
 
