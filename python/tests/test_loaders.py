@@ -545,3 +545,69 @@ def test_realsense_depth_of_another_resolution_is_registered(room, tmp_path):
         hit = depth > 0
         assert 0.2 < hit.mean() < 0.3
         assert np.median(np.abs(depth[hit] - full[hit])) < 20.0  # mm
+
+
+FR1_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "tum_fr1_xyz_first37"
+
+
+def test_real_tum_frames_as_a_ros_bag_track_like_the_folder(tmp_path, capsys):
+    """fr1/xyz written as TUM publishes its bags (32FC1 metres, CameraInfo with the fr1
+    calibration and its distortion) tracks like the folder with the fr1 preset."""
+    if not FR1_DIR.is_dir():
+        pytest.skip(f"real data not found: {FR1_DIR}")
+    pytest.importorskip("rosbags", reason="rosbags (extra 'ros') is absent")
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from densevo.io import CAMERA_PRESETS
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    T = store.types
+    seq = load_sequence(FR1_DIR)
+    spec = CAMERA_PRESETS["fr1"]
+    frames = 12
+    path = tmp_path / "fr1_xyz.bag"
+
+    def header(t):
+        sec = int(t)
+        return T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](
+            sec=sec, nanosec=int(round((t - sec) * 1e9))), frame_id="openni")
+
+    with Writer(path) as w:
+        rgb_c = w.add_connection("/camera/rgb/image_color", "sensor_msgs/msg/Image",
+                                 typestore=store)
+        depth_c = w.add_connection("/camera/depth/image", "sensor_msgs/msg/Image",
+                                   typestore=store)
+        info_c = w.add_connection("/camera/rgb/camera_info", "sensor_msgs/msg/CameraInfo",
+                                  typestore=store)
+        for k in range(frames):
+            rgb, depth = seq.read_frame(k)
+            t_rgb, t_depth = float(seq.rgb_stamps[k]), float(seq.depth_stamps[k])
+            h, wd = depth.shape
+            metres = (depth.astype(np.float32) / np.float32(5000.0)).astype("<f4")
+            metres[depth == 0] = np.nan
+            img = T["sensor_msgs/msg/Image"]
+            w.write(rgb_c, int(t_rgb * 1e9), store.serialize_ros1(img(
+                header=header(t_rgb), height=h, width=wd, encoding="rgb8", is_bigendian=0,
+                step=3 * wd, data=rgb.reshape(-1)), "sensor_msgs/msg/Image"))
+            w.write(depth_c, int(t_depth * 1e9), store.serialize_ros1(img(
+                header=header(t_depth), height=h, width=wd, encoding="32FC1", is_bigendian=0,
+                step=4 * wd, data=metres.view(np.uint8).reshape(-1)), "sensor_msgs/msg/Image"))
+            info = T["sensor_msgs/msg/CameraInfo"](
+                header=header(t_rgb), height=h, width=wd, distortion_model="plumb_bob",
+                D=np.array(spec.distortion), K=spec.K.reshape(-1), R=np.eye(3).reshape(-1),
+                P=np.zeros(12), binning_x=0, binning_y=0,
+                roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
+                                                          width=0, do_rectify=False))
+            w.write(info_c, int(t_rgb * 1e9), store.serialize_ros1(
+                info, "sensor_msgs/msg/CameraInfo"))
+    with loaders.open_sequence(path) as bag:
+        assert bag.camera == spec and bag.depth_scale == 1.0
+    a, err = _run_json(capsys, "run", path, "-o", tmp_path / "bag.txt")
+    b, _ = _run_json(capsys, "run", FR1_DIR, "--max-frames", frames, "-o", tmp_path / "dir.txt")
+    assert "warning" not in err, err
+    assert a["frames"] == b["frames"] == frames
+    pa = read_trajectory(tmp_path / "bag.txt").poses
+    pb = read_trajectory(tmp_path / "dir.txt").poses
+    # Float metres against 1/5000 m integers: the same depths up to float rounding.
+    assert np.max(np.abs(pa[:, :3, 3] - pb[:, :3, 3])) < 1e-5
