@@ -270,7 +270,8 @@ def test_implausible_depth_scale_warns_with_the_likely_scale(room, tmp_path):
 # ROS bags
 
 
-def _ros_messages(store, room: Path, colour: str, depth_encoding: str, stamp_offsets=None):
+def _ros_messages(store, room: Path, colour: str, depth_encoding: str, stamp_offsets=None,
+                  depth_rows=None):
     """(topic, msgtype, header stamp, message) for every frame of ``room``."""
     ts = store
     ros1 = "seq" in [f[0] for f in ts.fielddefs["std_msgs/msg/Header"][1]]
@@ -302,8 +303,10 @@ def _ros_messages(store, room: Path, colour: str, depth_encoding: str, stamp_off
         else:
             d = (depth.astype(np.float64) / 5000.0).astype("<f4")
             d[depth == 0] = np.nan
+        if depth_rows is not None:
+            d = np.ascontiguousarray(d[:depth_rows])
         out.append(("/camera/depth/image", "sensor_msgs/msg/Image", td, Image_(
-            header=header(td), height=h, width=w, encoding=depth_encoding, is_bigendian=0,
+            header=header(td), height=d.shape[0], width=w, encoding=depth_encoding, is_bigendian=0,
             step=d.itemsize * w, data=d.view(np.uint8).reshape(-1))))
         if k == 0:
             K = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
@@ -319,12 +322,13 @@ def _ros_messages(store, room: Path, colour: str, depth_encoding: str, stamp_off
 
 
 def write_bag(path: Path, room: Path, version: int, colour="rgb8", depth_encoding="16UC1",
-              storage="sqlite3", stamp_offsets=None, log_shuffle=False, skip_topics=()):
+              storage="sqlite3", stamp_offsets=None, log_shuffle=False, skip_topics=(),
+              depth_rows=None):
     pytest.importorskip("rosbags", reason="rosbags (extra 'ros') is absent")
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if version == 1 else Stores.ROS2_HUMBLE)
-    messages = _ros_messages(store, room, colour, depth_encoding, stamp_offsets)
+    messages = _ros_messages(store, room, colour, depth_encoding, stamp_offsets, depth_rows)
     messages = [m for m in messages if m[0] not in skip_topics]
     if version == 1:
         from rosbags.rosbag1 import Writer
@@ -417,6 +421,12 @@ def test_ros_bag_topics_flags_and_errors(room, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 1 and len(err.strip().splitlines()) == 1, err
     assert "far.bag: colour and depth have no frames in common" in err
+    # Colour and depth of different sizes: one line naming the bag and both topics.
+    cropped = write_bag(tmp_path / "cropped.bag", room, 1, depth_rows=200)
+    with pytest.raises(InputError, match=r"image sizes differ in .*cropped.bag frame 0: "
+                                         r"/camera/rgb/image_color is 320x240, "
+                                         r"/camera/depth/image is 320x200"):
+        loaders.open_sequence(cropped)
     # No CameraInfo: TUM's default camera, and a warning naming --camera.
     bare = write_bag(tmp_path / "bare.bag", room, 1, skip_topics=("/camera/rgb/camera_info",))
     with loaders.open_sequence(bare) as bag:
