@@ -8,6 +8,8 @@
   camera.
 - :mod:`densevo.io.resume`: the per-frame sidecar of a run and the check for resuming it.
 - :mod:`densevo.io.config`: TOML / JSON config files.
+- :mod:`densevo.io.loaders`: dataloaders chosen from the input (TUM, ICL-NUIM, 7-Scenes frames,
+  ROS bags, RealSense recordings), all with :class:`TumSequence`'s interface.
 """
 
 from .camera_file import (
