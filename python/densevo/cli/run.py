@@ -12,13 +12,13 @@ import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from .. import io as dio
 from ..errors import InputError
 from ..io import CAMERA_PRESETS, CameraSpec, TrajectoryWriter, TumSequence, parse_camera
 from ..odometry import FrameResult, OdometryOptions, run_sequence
-from . import report
+from . import fuse_cmd, report, viewer_cmd
 from .config import build_options, read_config
 from .progress import Progress
 from .sidecar import FramesWriter, read_frames, sidecar_path
@@ -287,10 +287,12 @@ def track_and_report(
     quiet: bool = False,
     label: str = "tracking",
     title: Optional[str] = None,
+    after_frame: Optional[Callable[[FrameResult], None]] = None,
 ) -> RunOutcome:
     """Track ``sequence`` into ``traj_path`` (and its frames sidecar), evaluate against the
     ground truth when there is one, write plots, print a report on stdout unless ``quiet``.
-    Returns the exit status (0, or 128 + signal when interrupted) and the summary dict."""
+    Returns the exit status (0, or 128 + signal when interrupted) and the summary dict.
+    ``after_frame`` is called with every new result after it is written (e.g. a viewer)."""
     frames_path = sidecar_path(traj_path)
     settings = run_settings(sequence, camera, options)
     history: List[FrameResult] = []
@@ -315,6 +317,8 @@ def track_and_report(
         state["failed"] += 0 if r.ok else 1
         state["next"] = r.index + 1
         progress.update(r.index + 1 - start, extra=f"{state['failed']} failed")
+        if after_frame is not None:
+            after_frame(r)
 
     def on_skip(index: int, message: str) -> None:
         state["next"] = index + 1
@@ -457,6 +461,10 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                    help="threads of each alignment")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its trajectory and frames file")
+    # --- viewer and dense reconstruction (optional extras; cli/viewer_cmd.py, cli/fuse_cmd.py)
+    viewer_cmd.add_viewer_arguments(p)
+    fuse_cmd.add_fusion_arguments(p)
+    # ---
     p.set_defaults(func=run_command)
 
 
@@ -464,6 +472,8 @@ def run_command(args: argparse.Namespace) -> int:
     if args.plot is not None and not args.plot.parent.is_dir():
         # Checked first: finding out after tracking the whole sequence would waste the run.
         raise InputError(f"cannot write plot {args.plot}: folder {args.plot.parent} does not exist")
+    fuse_cmd.check_fusion_args(args)  # optional extras: checked before tracking
+    viewer_cmd.check_viewer_args(args)
     config = read_config(args.config) if args.config is not None else None
     options = build_options(
         config, source=f"config {args.config}" if args.config else "options",
@@ -478,10 +488,20 @@ def run_command(args: argparse.Namespace) -> int:
     traj_path = args.output if args.output is not None else (
         Path.cwd() / f"{sequence.root.name}.densevo.txt"
     )
-    outcome = track_and_report(
-        sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
-        resume=args.resume, plot=args.plot, quiet=args.json,
-    )
+    viewer = viewer_cmd.open_viewer(args, sequence, camera, options)  # None without --rerun
+    try:
+        outcome = track_and_report(
+            sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
+            resume=args.resume, plot=args.plot, quiet=args.json,
+            after_frame=None if viewer is None else viewer.log_result,
+        )
+    finally:
+        if viewer is not None:
+            viewer.close()
+    if outcome.status == 0:
+        fused = fuse_cmd.fuse_after_run(args, sequence, camera, options, traj_path)
+        if fused is not None:
+            outcome.summary["reconstruction"] = fused
     if outcome.status == 0 and args.json:
         report.print_json(outcome.summary)
     return outcome.status
