@@ -172,3 +172,24 @@ def test_keyframe_mode_logs_keyframes_and_graphs_can_be_logged(seq_dir, tmp_path
     assert len(edges) == 2  # the edge to an unknown keyframe is left out
     points = column(chunks["world/keyframes"], "Points3D:positions")[0]
     assert np.allclose(np.array(points)[:, 0], [0.0, 0.3, 0.6])
+
+
+def test_a_run_without_the_flags_imports_neither_rerun_nor_open3d(seq_dir, tmp_path):
+    import os
+    import subprocess
+
+    code = (
+        "import sys\n"
+        "from densevo.cli import main\n"
+        f"status = main(['run', {str(seq_dir)!r}, '--max-frames', '3', '-o', "
+        f"{str(tmp_path / 't.txt')!r}])\n"
+        "loaded = [m for m in ('rerun', 'open3d', 'densevo.viz', 'densevo.recon') "
+        "if m in sys.modules]\n"
+        "print(status, loaded)\n"
+    )
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(densevo.__file__).resolve().parents[1]) + os.pathsep + env.get(
+        "PYTHONPATH", "")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "0 []", out
