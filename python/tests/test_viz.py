@@ -193,3 +193,16 @@ def test_a_run_without_the_flags_imports_neither_rerun_nor_open3d(seq_dir, tmp_p
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True).stdout
     assert out.strip().splitlines()[-1] == "0 []", out
+
+
+def test_rerun_without_file_display_or_viewer_fails_before_tracking(seq_dir, capsys, monkeypatch):
+    pytest.importorskip("rerun")
+    from densevo.cli import viewer_cmd
+
+    monkeypatch.setattr(viewer_cmd, "viewer_listening", lambda port=9876: False)
+    monkeypatch.setattr(viewer_cmd, "has_display", lambda: False)
+    code, out, err = cli(capsys, "run", seq_dir, "--rerun")
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "give --rerun FILE.rrd" in lines[0], err
+    assert not Path("room.densevo.txt").exists()

@@ -496,8 +496,9 @@ def run_command(args: argparse.Namespace) -> int:
             after_frame=None if viewer is None else viewer.log_result,
         )
     finally:
-        if viewer is not None:
-            viewer.close()
+        problem = viewer.close() if viewer is not None else None
+        if problem:
+            sys.stderr.write(f"densevo: warning: {problem}\n")
     if outcome.status == 0:
         fused = fuse_cmd.fuse_after_run(args, sequence, camera, options, traj_path)
         if fused is not None:

@@ -70,8 +70,9 @@ def residual_colours(residual: np.ndarray, limit: float) -> np.ndarray:
 
 
 class RerunLogger:
-    """Logs a run to a rerun recording: saved to ``save`` (an ``.rrd`` file), or spawned /
-    connected to a viewer (``spawn=True``), or kept in memory (``memory=True``, for tests).
+    """Logs a run to a rerun recording: saved to ``save`` (an ``.rrd`` file), or sent to the
+    viewer listening on rerun's default port (``connect=True``), or to a new viewer
+    (``spawn=True``).
 
     Args:
         camera: the camera of the raw images.
@@ -90,8 +91,8 @@ class RerunLogger:
         read_frame: Callable[[int], Tuple[np.ndarray, np.ndarray]],
         *,
         save: Optional[Path] = None,
+        connect: bool = False,
         spawn: bool = False,
-        memory: bool = False,
         depth_scale: float = 5000.0,
         min_depth: float = 0.1,
         max_depth: float = 10.0,
@@ -104,12 +105,12 @@ class RerunLogger:
     ) -> None:
         rr = require("viz", feature)
         self._rr = rr
-        self.rec = rr.RecordingStream("densevo", recording_id=None)
-        if hasattr(self.rec, "send_recording_name"):
-            self.rec.send_recording_name(name)
-        self.memory = self.rec.memory_recording() if memory else None
+        self.rec = rr.RecordingStream("densevo")
+        self.rec.send_recording_name(name)
         if save is not None:
             self.rec.save(str(save))
+        elif connect:
+            self.rec.connect_grpc()
         elif spawn:
             self.rec.spawn(connect=True)
         self._read_frame = read_frame
@@ -195,11 +196,17 @@ class RerunLogger:
                   if a in positions and b in positions]
         self.rec.log(LOOP_EDGES, rr.LineStrips3D(strips, colors=[[255, 0, 200]]))
 
-    def close(self) -> None:
-        """Flush and close the recording (the ``.rrd`` file is complete afterwards)."""
-        self.rec.flush()
-        if self.memory is None:
+    def close(self) -> Optional[str]:
+        """Flush and close the recording (the ``.rrd`` file is complete afterwards). Returns
+        None, or a one-line message when the data could not be delivered (a viewer that went
+        away): the run's own results do not depend on it."""
+        try:
+            self.rec.flush(timeout_sec=30.0)
+        except RuntimeError as exc:
+            return f"rerun: the recording could not be delivered: {' '.join(str(exc).split())}"
+        finally:
             self.rec.disconnect()
+        return None
 
 
 def read_entities(path: Path) -> Dict[str, Dict[str, Any]]:
