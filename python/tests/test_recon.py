@@ -55,7 +55,7 @@ def surface_distances(points: np.ndarray, T_scene_map: np.ndarray = np.eye(4)) -
 
 
 def mesh_vertices(mesh_path: Path) -> np.ndarray:
-    o3d = pytest.importorskip("open3d")
+    o3d = pytest.importorskip("open3d", reason="needs the optional extra [recon] (Open3D)")
     vertices = np.asarray(o3d.io.read_triangle_mesh(str(mesh_path)).vertices)
     assert len(vertices) > 1000, f"{mesh_path}: only {len(vertices)} vertices"
     return vertices
@@ -135,7 +135,7 @@ def test_mesh_without_open3d_fails_in_one_line_naming_the_extra(seq_dir, capsys,
 
 
 def test_fused_mesh_lies_on_the_true_surfaces_with_the_groundtruth(seq_dir, capsys):
-    pytest.importorskip("open3d")
+    pytest.importorskip("open3d", reason="needs the optional extra [recon] (Open3D)")
     voxel = 0.02
     code, out, err = cli(capsys, "fuse", seq_dir, seq_dir / "groundtruth.txt", "--mesh", "gt.ply",
                          "--voxel-size", voxel, "--truncation", 4 * voxel)
@@ -159,7 +159,7 @@ def test_fused_mesh_lies_on_the_true_surfaces_with_the_groundtruth(seq_dir, caps
 
 
 def test_run_mesh_and_cloud_along_the_estimated_trajectory(seq_dir, capsys):
-    o3d = pytest.importorskip("open3d")
+    o3d = pytest.importorskip("open3d", reason="needs the optional extra [recon] (Open3D)")
     voxel = 0.02
     code, out, err = cli(capsys, "run", seq_dir, "-o", "est.txt", "--mesh", "est.ply",
                          "--cloud", "est_cloud.ply", "--voxel-size", voxel, "--truncation",
@@ -181,7 +181,7 @@ def test_run_mesh_and_cloud_along_the_estimated_trajectory(seq_dir, capsys):
 
 
 def test_failed_frames_are_not_fused(seq_dir, tmp_path, capsys):
-    pytest.importorskip("open3d")
+    pytest.importorskip("open3d", reason="needs the optional extra [recon] (Open3D)")
     import shutil
 
     from PIL import Image
@@ -207,7 +207,7 @@ def test_failed_frames_are_not_fused(seq_dir, tmp_path, capsys):
 
 
 def test_fuse_reports_bad_input_in_one_line(seq_dir, tmp_path, capsys):
-    pytest.importorskip("open3d")
+    pytest.importorskip("open3d", reason="needs the optional extra [recon] (Open3D)")
     cases = [
         (["fuse", seq_dir, seq_dir / "groundtruth.txt"], "--mesh"),
         (["fuse", seq_dir, seq_dir / "groundtruth.txt", "--mesh", tmp_path / "no" / "m.ply"],

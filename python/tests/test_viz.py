@@ -38,7 +38,7 @@ def cli(capsys, *args):
 
 
 def chunks_of(path: Path):
-    pytest.importorskip("rerun")
+    pytest.importorskip("rerun", reason="needs the optional extra [viz] (rerun-sdk)")
     from rerun.chunk import RrdReader
 
     out = {}
@@ -111,7 +111,7 @@ def test_residual_flag_needs_rerun(seq_dir, capsys):
 
 
 def test_recording_holds_images_depth_and_one_pose_per_frame(seq_dir, capsys):
-    pytest.importorskip("rerun")
+    pytest.importorskip("rerun", reason="needs the optional extra [viz] (rerun-sdk)")
     code, out, err = cli(capsys, "run", seq_dir, "-o", "t.txt", "--rerun", "run.rrd",
                          "--rerun-residuals")
     assert code == 0, err
@@ -147,7 +147,7 @@ def test_recording_holds_images_depth_and_one_pose_per_frame(seq_dir, capsys):
 
 
 def test_keyframe_mode_logs_keyframes_and_graphs_can_be_logged(seq_dir, tmp_path, capsys):
-    pytest.importorskip("rerun")
+    pytest.importorskip("rerun", reason="needs the optional extra [viz] (rerun-sdk)")
     code, _, err = cli(capsys, "run", seq_dir, "-o", "k.txt", "--mode", "keyframe", "--rerun",
                        "kf.rrd")
     assert code == 0, err
@@ -196,7 +196,7 @@ def test_a_run_without_the_flags_imports_neither_rerun_nor_open3d(seq_dir, tmp_p
 
 
 def test_rerun_without_file_display_or_viewer_fails_before_tracking(seq_dir, capsys, monkeypatch):
-    pytest.importorskip("rerun")
+    pytest.importorskip("rerun", reason="needs the optional extra [viz] (rerun-sdk)")
     from densevo.cli import viewer_cmd
 
     monkeypatch.setattr(viewer_cmd, "viewer_listening", lambda port=9876: False)

@@ -2,9 +2,9 @@
 
 ``--rerun out.rrd`` writes a rerun recording; ``--rerun`` alone connects to the rerun viewer
 listening on rerun's default port (9876), or spawns one when there is a display. Without
-either it fails before tracking (give a file instead). Needs the optional extra ``[viz]``; without it the
-flag fails before tracking, in one line that names the extra. Without the flag nothing of
-rerun is imported.
+either it fails before tracking (give a file instead). Needs the optional extra ``[viz]``;
+without it the flag fails before tracking, in one line that names the extra. Without the flag
+nothing of rerun is imported.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import os
 import socket
 import sys
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any, Optional
 
 from ..errors import InputError
 from ..extras import require
@@ -70,7 +70,8 @@ def has_display() -> bool:
     return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
 
 
-def open_viewer(args: argparse.Namespace, sequence: Any, camera: Any, options: Any) -> Optional[Any]:
+def open_viewer(args: argparse.Namespace, sequence: Any, camera: Any,
+                options: Any) -> Optional[Any]:
     """The run's :class:`~densevo.viz.rerun_log.RerunLogger`, or None without ``--rerun``."""
     if getattr(args, "rerun", None) is None:
         return None

@@ -1,7 +1,8 @@
 """Dense reconstruction: the depth of a sequence fused along a camera trajectory into a truncated
 signed distance function (Curless and Levoy, SIGGRAPH 1996; KinectFusion, Newcombe et al., ISMAR
-2011), kept in Open3D's ``VoxelBlockGrid`` (voxel hashing, the tensor API), from which a triangle mesh
-(marching cubes) or a point cloud is extracted.
+2011), kept in Open3D's ``VoxelBlockGrid`` (voxel hashing, the tensor API), from which a
+triangle mesh (marching cubes) or a point cloud is extracted. (Open3D 0.20's legacy
+``ScalableTSDFVolume`` extracted nothing from the same input here, hence the tensor API.)
 
 Frames are fused in the undistorted pinhole camera of the tracker (:mod:`densevo.recon.frames`):
 the depth is the core's undistorted depth, the intrinsics are the camera's ``fx, fy, cx, cy``.
@@ -60,7 +61,8 @@ class FusionOptions:
                 f"size ({self.voxel_size:g} m)"
             )
         if int(self.every) != self.every or self.every < 1:
-            raise InputError(f"fusion option every: expected a positive integer, got {self.every!r}")
+            raise InputError(
+                f"fusion option every: expected a positive integer, got {self.every!r}")
 
 
 class TsdfFusion:
