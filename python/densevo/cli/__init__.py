@@ -1,4 +1,4 @@
-"""The ``densevo`` command line: ``run``, ``eval``, ``synth``, ``demo`` and ``dump-config``.
+"""The ``densevo`` command line: ``run``, ``eval``, ``synth``, ``demo``, ``dump-config`` and ``fuse``.
 
 Parsing and printing only; the work is done by :mod:`densevo.options`, :mod:`densevo.runner`
 (with :mod:`densevo.odometry`), :mod:`densevo.io`, :mod:`densevo.eval`, :mod:`densevo.synth` and
@@ -29,7 +29,7 @@ def _one_line(exc: BaseException) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all commands."""
-    from . import demo, dump_config, eval_cmd, run, synth_cmd
+    from . import demo, dump_config, eval_cmd, fuse_cmd, run, synth_cmd
 
     common = argparse.ArgumentParser(add_help=False)
     # SUPPRESS: a subcommand's default must not override a --debug given before it.
@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth_cmd.add_parser(sub, parents)
     demo.add_parser(sub, parents)
     dump_config.add_parser(sub, parents)
+    fuse_cmd.add_parser(sub, parents)
     return parser
 
 

@@ -14,7 +14,7 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from .. import io as dio
 from ..errors import InputError
@@ -26,7 +26,7 @@ from ..io.resume import load_resume_state, run_settings, sidecar_path  # noqa: F
 from ..odometry import FrameResult
 from ..options import OdometryOptions, build_options
 from ..runner import record_sequence
-from . import inputs, report, results
+from . import fuse_cmd, inputs, report, results, viewer_cmd
 from .progress import Progress
 
 
@@ -100,10 +100,12 @@ def track_and_report(
     quiet: bool = False,
     label: str = "tracking",
     title: Optional[str] = None,
+    after_frame: Optional[Callable[[FrameResult], None]] = None,
 ) -> RunOutcome:
     """Track ``sequence`` into ``traj_path`` (and its frames sidecar), evaluate against the
     ground truth when there is one, write plots, print a report on stdout unless ``quiet``.
-    Returns the exit status (0, or 128 + signal when interrupted) and the summary dict."""
+    Returns the exit status (0, or 128 + signal when interrupted) and the summary dict.
+    ``after_frame`` is called with every new result after it is written (e.g. a viewer)."""
     frames_path = sidecar_path(traj_path)
     settings = run_settings(sequence, camera, options)
     history: List[FrameResult] = []
@@ -124,6 +126,8 @@ def track_and_report(
         state["failed"] += 0 if r.ok else 1
         state["next"] = r.index + 1
         progress.update(r.index + 1 - start, extra=f"{state['failed']} failed")
+        if after_frame is not None:
+            after_frame(r)
 
     def on_skip(index: int, message: str) -> None:
         state["next"] = index + 1
@@ -271,6 +275,10 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its trajectory and frames file")
     inputs.add_arguments(p)
+    # --- viewer and dense reconstruction (optional extras; cli/viewer_cmd.py, cli/fuse_cmd.py)
+    viewer_cmd.add_viewer_arguments(p)
+    fuse_cmd.add_fusion_arguments(p)
+    # ---
     p.set_defaults(func=run_command)
 
 
@@ -278,6 +286,8 @@ def run_command(args: argparse.Namespace) -> int:
     if args.plot is not None and not args.plot.parent.is_dir():
         # Checked first: finding out after tracking the whole sequence would waste the run.
         raise InputError(f"cannot write plot {args.plot}: folder {args.plot.parent} does not exist")
+    fuse_cmd.check_fusion_args(args)  # optional extras: checked before tracking
+    viewer_cmd.check_viewer_args(args)
     config = read_config(args.config) if args.config is not None else None
     options = build_options(
         config, source=f"config {args.config}" if args.config else "options",
@@ -301,10 +311,21 @@ def run_command(args: argparse.Namespace) -> int:
             folder = _results_folder(args, opened.name)
             traj_path = folder / results.TRAJECTORY_NAME
         plot = args.plot if args.plot is not None or folder is None else folder / "trajectory.png"
-        outcome = track_and_report(
-            sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
-            resume=args.resume, plot=plot, quiet=args.json,
-        )
+        viewer = viewer_cmd.open_viewer(args, sequence, camera, options)  # None without --rerun
+        try:
+            outcome = track_and_report(
+                sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
+                resume=args.resume, plot=plot, quiet=args.json,
+                after_frame=None if viewer is None else viewer.log_result,
+            )
+        finally:
+            problem = viewer.close() if viewer is not None else None
+            if problem:
+                sys.stderr.write(f"densevo: warning: {problem}\n")
+        if outcome.status == 0:
+            fused = fuse_cmd.fuse_after_run(args, sequence, camera, options, traj_path)
+            if fused is not None:
+                outcome.summary["reconstruction"] = fused
         outcome.summary["dataloader"] = opened.loader
         if folder is not None and outcome.status == 0:
             outcome.summary["results"] = str(folder)
