@@ -1,10 +1,12 @@
 // The fork-join pool: every chunk runs exactly once, whatever the number of threads and
 // chunks, and consecutive passes give each thread its own share of the chunks again.
-#include "densevo/optim/thread_pool.hpp"
+#include "densevo/parallel/thread_pool.hpp"
 
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cstdlib>
+#include <stdexcept>
 #include <chrono>
 #include <thread>
 #include <vector>
@@ -130,3 +132,39 @@ TEST(ThreadPool, ForkedChildMakesNewWorkers) {
   EXPECT_EQ(calls.load(), 24);
 }
 #endif
+
+TEST(ThreadPoolSpin, EnvironmentValuesParseAsDocumented) {
+  EXPECT_EQ(parseSpinMicroseconds(nullptr), -1);
+  EXPECT_EQ(parseSpinMicroseconds(""), -1);
+  EXPECT_EQ(parseSpinMicroseconds("0"), 0);
+  EXPECT_EQ(parseSpinMicroseconds("2500"), 2500);
+  EXPECT_EQ(parseSpinMicroseconds("-1"), -1);
+  EXPECT_EQ(parseSpinMicroseconds("12ms"), -1);
+  EXPECT_EQ(parseSpinMicroseconds("fast"), -1);
+  EXPECT_EQ(parseSpinMicroseconds("99999999999"), kMaxSpinMicroseconds);
+  EXPECT_EQ(parseSpinMicroseconds("99999999999999999999999"), kMaxSpinMicroseconds);
+}
+
+TEST(ThreadPoolSpin, SettingReplacesTheDefaultAndIsValidated) {
+  const long before = threadPoolSpinMicroseconds();
+  // Without a setting the value is DENSEVO_SPIN_US when valid, else the default.
+  const long env = parseSpinMicroseconds(std::getenv("DENSEVO_SPIN_US"));
+  if (env < 0) EXPECT_EQ(before, kDefaultSpinMicroseconds);
+  EXPECT_THROW(setThreadPoolSpinMicroseconds(-1), std::invalid_argument);
+  EXPECT_THROW(setThreadPoolSpinMicroseconds(kMaxSpinMicroseconds + 1), std::invalid_argument);
+  EXPECT_EQ(threadPoolSpinMicroseconds(), before);
+  setThreadPoolSpinMicroseconds(0);
+  EXPECT_EQ(threadPoolSpinMicroseconds(), 0);
+  // Pools whose workers sleep at once still run every chunk exactly once.
+  ThreadPool pool(3);
+  for (int rep = 0; rep < 200; ++rep) {
+    std::vector<std::atomic<int>> calls(17);
+    auto f = [&](int k) { calls[static_cast<std::size_t>(k)].fetch_add(1); };
+    pool.run(17, f);
+    for (auto& c : calls) ASSERT_EQ(c.load(), 1) << "pass " << rep;
+  }
+  setThreadPoolSpinMicroseconds(1234);
+  EXPECT_EQ(threadPoolSpinMicroseconds(), 1234);
+  setThreadPoolSpinMicroseconds(before);
+  EXPECT_EQ(threadPoolSpinMicroseconds(), before);
+}

@@ -1,6 +1,6 @@
 #include "densevo/image/pyramid.hpp"
 
-#include "densevo/optim/thread_pool.hpp"
+#include "densevo/parallel/thread_pool.hpp"
 
 #include <algorithm>
 #include <atomic>

@@ -1,6 +1,6 @@
 #include "densevo/odometry/frame.hpp"
 
-#include "densevo/optim/thread_pool.hpp"
+#include "densevo/parallel/thread_pool.hpp"
 
 #if defined(__AVX2__)
 #include <immintrin.h>

@@ -1,7 +1,7 @@
 #include "densevo/optim/align.hpp"
 
 #include "densevo/optim/kernels.hpp"
-#include "densevo/optim/thread_pool.hpp"
+#include "densevo/parallel/thread_pool.hpp"
 
 #if defined(__AVX2__)
 #include <immintrin.h>

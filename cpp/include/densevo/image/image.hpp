@@ -6,7 +6,7 @@
 /// 0 <= u <= width-1 and 0 <= v <= height-1.
 #pragma once
 
-#include "densevo/image/buffer_cache.hpp"
+#include "densevo/parallel/buffer_cache.hpp"
 
 #include <Eigen/Core>
 

@@ -8,7 +8,11 @@
 /// descheduled thread still delays only its current chunk. Idle workers spin, yielding the
 /// core at every turn so that they do not take the time slices other threads need
 /// (busy-waiting barriers made two threads ten times slower than one on a loaded machine),
-/// and sleep on a condition variable when no work has come for spinMicroseconds().
+/// and sleep on a condition variable when no work has come for threadPoolSpinMicroseconds()
+/// (a policy of the process, see setThreadPoolSpinMicroseconds).
+///
+/// This module (parallel/) is the lowest layer of the library: image/, odometry/ and optim/
+/// use it; it uses none of them.
 #pragma once
 
 #include <algorithm>
@@ -29,12 +33,34 @@
 
 namespace densevo {
 
+/// Default of threadPoolSpinMicroseconds: a frame interval at 30 Hz, so that a tracker that
+/// gets its next frame within that finds its workers awake (OpenMP runtimes spin before
+/// blocking too: KMP_BLOCKTIME is 200 ms). The cost is a core kept busy (yielding to any other
+/// runnable thread) for up to that long after the last pass.
+constexpr long kDefaultSpinMicroseconds = 30000;
+/// Upper bound of the spin time (10 s).
+constexpr long kMaxSpinMicroseconds = 10'000'000;
+
+/// How long an idle worker of any pool spins before it sleeps, in microseconds (0 = sleep at
+/// once, which makes every pass pay the wake-up of its workers: slower, but an idle process
+/// then keeps no core awake, e.g. on battery). Precedence, highest first:
+///  1. the last setThreadPoolSpinMicroseconds call of the process;
+///  2. the environment variable DENSEVO_SPIN_US, read once at the first use (an integer in
+///     0..kMaxSpinMicroseconds; other values are ignored);
+///  3. kDefaultSpinMicroseconds (30000).
+long threadPoolSpinMicroseconds() noexcept;
+/// Sets the spin time of every pool, existing ones included (they use it from their next idle
+/// period). Throws std::invalid_argument unless 0 <= us <= kMaxSpinMicroseconds.
+void setThreadPoolSpinMicroseconds(long us);
+/// The value of a DENSEVO_SPIN_US string: its integer when it is one in 0..kMaxSpinMicroseconds
+/// (larger ones are clamped), otherwise -1 (ignored). nullptr and "" give -1.
+long parseSpinMicroseconds(const char* text) noexcept;
+
 class ThreadPool {
  public:
   /// `threads` in total, the calling thread included (so threads - 1 workers).
   explicit ThreadPool(int threads)
-      : shares_(static_cast<std::size_t>(std::max(threads, 1))), spin_us_(spinMicroseconds()),
-        fork_generation_(forkGeneration()) {
+      : shares_(static_cast<std::size_t>(std::max(threads, 1))), fork_generation_(forkGeneration()) {
     created().fetch_add(1, std::memory_order_relaxed);
     for (int i = 1; i < threads; ++i) workers_.emplace_back([this, i] { workerLoop(i); });
   }
@@ -55,22 +81,6 @@ class ThreadPool {
   /// How many pools the process has constructed so far (a diagnostic: workers are started
   /// once per pool).
   static long constructed() { return created().load(std::memory_order_relaxed); }
-
-  /// How long an idle worker spins before it sleeps, in microseconds: the environment variable
-  /// DENSEVO_SPIN_US when set (0 = sleep at once, which makes every pass pay the wake-up), else
-  /// 30000, a frame interval at 30 Hz: a tracker that gets its next frame within that finds
-  /// its workers awake (OpenMP runtimes spin before blocking too: KMP_BLOCKTIME is 200 ms).
-  /// The cost is a core kept busy (yielding to any other runnable thread) for up to that long
-  /// after the last pass.
-  static long spinMicroseconds() {
-    const char* env = std::getenv("DENSEVO_SPIN_US");
-    if (env && *env) {
-      char* end = nullptr;
-      const long v = std::strtol(env, &end, 10);
-      if (end != env && v >= 0) return std::min(v, 10'000'000L);
-    }
-    return 30000;
-  }
 
   /// The calling thread's own pool of `threads` threads, created on first use and kept for the
   /// life of the thread: frame preparation and alignment run many short passes per frame, and
@@ -169,9 +179,9 @@ class ThreadPool {
       // Spin (yielding the core to any other runnable thread) before sleeping: passes follow
       // each other within microseconds during an alignment, while waking a sleeping thread
       // takes 0.1-0.5 ms on a virtual machine (its idle CPU has been halted). See
-      // spinMicroseconds().
+      // threadPoolSpinMicroseconds().
       if (generation_.load(std::memory_order_acquire) == seen) {
-        const auto until = std::chrono::steady_clock::now() + std::chrono::microseconds(spin_us_);
+        const auto until = std::chrono::steady_clock::now() + std::chrono::microseconds(threadPoolSpinMicroseconds());
         for (int i = 0; generation_.load(std::memory_order_acquire) == seen; ++i) {
           std::this_thread::yield();
           if ((i & 63) == 63 && std::chrono::steady_clock::now() >= until) break;
@@ -219,7 +229,6 @@ class ThreadPool {
   std::atomic<int> active_{0};
   bool stop_ = false;
   std::atomic<std::uint64_t> generation_{0};
-  long spin_us_;
   unsigned fork_generation_;  // forkGeneration() when the pool was made
 };
 

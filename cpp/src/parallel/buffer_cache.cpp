@@ -1,4 +1,4 @@
-#include "densevo/image/buffer_cache.hpp"
+#include "densevo/parallel/buffer_cache.hpp"
 
 #include <cstdint>
 #include <deque>
@@ -36,6 +36,7 @@ struct Cache {
   std::mutex m;
   std::deque<Block> free;  // oldest first
   std::size_t bytes = 0;
+  BufferCacheLimits limits;
 };
 
 /// Never destroyed: frames may be freed during static destruction, after any cache object
@@ -90,6 +91,15 @@ void rawFree(void* base, std::size_t capacity, bool large) noexcept {
   ::operator delete(base, std::align_val_t(kBufferAlignment));
 }
 
+/// Unmaps the oldest free blocks until the cache is within its limits. Caller holds c.m.
+void evictBeyondLimits(Cache& c) noexcept {
+  while (!c.free.empty() && (c.bytes > c.limits.max_bytes || c.free.size() > c.limits.max_blocks)) {
+    c.bytes -= c.free.front().capacity;
+    rawFree(c.free.front().base, c.free.front().capacity, true);
+    c.free.pop_front();
+  }
+}
+
 void* hand(void* base, std::size_t capacity) {
   *static_cast<std::size_t*>(base) = capacity;
   return static_cast<std::uint8_t*>(base) + kHeader;
@@ -124,23 +134,21 @@ void releaseBuffer(void* p) noexcept {
   const std::size_t capacity = *static_cast<std::size_t*>(base);
   const bool large = capacity >= kMinCachedBytes;
 #ifndef DENSEVO_NO_BUFFER_CACHE
-  if (large && capacity <= kMaxCachedBytes) {
+  if (large) {
     Cache& c = cache();
     std::lock_guard<std::mutex> lock(c.m);
-    try {
-      c.free.push_back({capacity, base});
-    } catch (...) {
-      rawFree(base, capacity, large);  // no memory for the bookkeeping: do not cache
+    if (capacity <= c.limits.max_bytes && c.limits.max_blocks > 0) {
+      try {
+        c.free.push_back({capacity, base});
+      } catch (...) {
+        rawFree(base, capacity, large);  // no memory for the bookkeeping: do not cache
+        return;
+      }
+      c.bytes += capacity;
+      // Blocks nobody asked for again within the last max_blocks releases go.
+      evictBeyondLimits(c);
       return;
     }
-    c.bytes += capacity;
-    // Blocks nobody asked for again within the last kMaxCachedBlocks releases go.
-    while (c.bytes > kMaxCachedBytes || c.free.size() > kMaxCachedBlocks) {
-      c.bytes -= c.free.front().capacity;
-      rawFree(c.free.front().base, c.free.front().capacity, true);
-      c.free.pop_front();
-    }
-    return;
   }
 #endif
   rawFree(base, capacity, large);
@@ -158,6 +166,19 @@ void releaseCachedBuffers() noexcept {
   for (const Block& b : c.free) rawFree(b.base, b.capacity, true);
   c.free.clear();
   c.bytes = 0;
+}
+
+void setBufferCacheLimits(const BufferCacheLimits& limits) noexcept {
+  Cache& c = cache();
+  std::lock_guard<std::mutex> lock(c.m);
+  c.limits = limits;
+  evictBeyondLimits(c);
+}
+
+BufferCacheLimits bufferCacheLimits() noexcept {
+  Cache& c = cache();
+  std::lock_guard<std::mutex> lock(c.m);
+  return c.limits;
 }
 
 bool bufferCacheEnabled() noexcept {
