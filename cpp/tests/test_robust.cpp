@@ -1,4 +1,5 @@
-// Tests of densevo/robust/robust.hpp: IRLS weight functions against their losses, and the
+// Tests of densevo/robust/robust.hpp: the float kernels the alignment runs (weights against
+// their losses, the losses and the fast logarithm against exact ones), and the
 // residual-scale estimators against known distributions and closed-form cases.
 #include "densevo/robust/robust.hpp"
 
@@ -6,6 +7,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <random>
 #include <stdexcept>
@@ -78,8 +81,27 @@ TEST(RobustWeight, DefaultParamsAreTheConventionalConstants) {
   }
 }
 
+/// The losses in double with the exact logarithm, written from the formulas of robust.hpp
+/// independently of the float kernels: the reference the kernels are checked against.
+double exactRho(const RobustWeight& w, double u) {
+  const double p = w.param;
+  const double a = std::abs(u);
+  switch (w.type) {
+    case WeightFunction::L2: return 0.5 * u * u;
+    case WeightFunction::Huber: return a <= p ? 0.5 * u * u : p * (a - 0.5 * p);
+    case WeightFunction::Laplace: return a <= p ? 0.5 * u * u / p : a - 0.5 * p;
+    case WeightFunction::Cauchy: return 0.5 * p * p * std::log1p((u / p) * (u / p));
+    case WeightFunction::Tukey: {
+      const double s = 1.0 - std::min((u / p) * (u / p), 1.0);
+      return p * p / 6.0 * (1.0 - s * s * s);
+    }
+    case WeightFunction::StudentT: return 0.5 * (p + 1.0) * std::log1p(u * u / p);
+  }
+  return 0.0;
+}
+
 // The defining property of an IRLS weight: w(u) = rho'(u) / u, with rho' from central
-// differences of rho in double.
+// differences of the exact loss in double.
 TEST(RobustWeight, WeightEqualsRhoDerivativeOverU) {
   const double h = 1e-6;
   for (const RobustWeight& w : weightsUnderTest()) {
@@ -90,7 +112,7 @@ TEST(RobustWeight, WeightEqualsRhoDerivativeOverU) {
       const float uf = static_cast<float>(u_sample);
       const double u = uf;
       if (nearKink(w, u, 1e3 * h)) continue;
-      const double drho = (w.rho(u + h) - w.rho(u - h)) / (2.0 * h);
+      const double drho = (exactRho(w, u + h) - exactRho(w, u - h)) / (2.0 * h);
       const double expected = drho / u;
       const double got = w.weight(uf);
       ASSERT_NEAR(got, expected, 2e-6 * std::max(1.0, std::abs(expected))) << "u = " << u;
@@ -100,16 +122,94 @@ TEST(RobustWeight, WeightEqualsRhoDerivativeOverU) {
   }
 }
 
-// w(0) is not rho'(0)/0 but its limit rho''(0); checked by a second central difference of rho,
-// by continuity of w at 0, and against the closed-form limits.
+// The same property on the float loss the solver sums (fast logarithm included): central
+// differences of rho in float with a step of 1 % of |u|, so that the rounding of rho (about
+// 1e-7 of its value) stays far below the step's effect. Kinks and the neighbourhood of 0,
+// where a float difference of a log-based loss has no accuracy left, are left out.
+TEST(RobustWeight, FloatRhoDerivativeOverUIsTheWeight) {
+  for (const RobustWeight& w : weightsUnderTest()) {
+    SCOPED_TRACE(describe(w));
+    int checked = 0;
+    for (double u_sample : sampleResiduals()) {
+      const float u = static_cast<float>(u_sample);
+      if (std::abs(u) < 0.05f || std::abs(u) > 100.f) continue;
+      const float h = 0.01f * std::abs(u);
+      if (nearKink(w, u, 2.0 * h)) continue;
+      const double drho = (static_cast<double>(w.rho(u + h)) - static_cast<double>(w.rho(u - h))) /
+                          (static_cast<double>(u + h) - static_cast<double>(u - h));
+      const double expected = static_cast<double>(w.weight(u)) * u;
+      // Truncation (h^2 / 6 times the third derivative, at most 1e-4 of rho' here) plus rounding.
+      ASSERT_NEAR(drho, expected, 2e-3 * std::max(0.05, std::abs(expected))) << "u = " << u;
+      ++checked;
+    }
+    EXPECT_GT(checked, 1500);
+  }
+}
+
+// The float loss against the exact one over the whole range the solver sees.
+TEST(RobustWeight, FloatRhoMatchesTheExactLoss) {
+  for (const RobustWeight& w : weightsUnderTest()) {
+    SCOPED_TRACE(describe(w));
+    for (double u_sample : sampleResiduals()) {
+      const float u = static_cast<float>(u_sample);
+      const double exact = exactRho(w, u);
+      ASSERT_NEAR(w.rho(u), exact, 1e-6 * std::max(1.0, exact)) << "u = " << u;
+    }
+  }
+}
+
+// The fast logarithm of the kernels: relative error below 1e-6 over [1, FLT_MAX], checked on
+// every 61st float of the range (every exponent, mantissas throughout), on both sides of the
+// sqrt(2) switch, and at the ends.
+TEST(FastLogarithm, RelativeErrorBelowOneInAMillionOverItsRange) {
+  std::uint32_t lo_bits, hi_bits;
+  const float one = 1.f, top = std::numeric_limits<float>::max();
+  std::memcpy(&lo_bits, &one, sizeof(one));
+  std::memcpy(&hi_bits, &top, sizeof(top));
+  double worst = 0;
+  float worst_at = 1.f;
+  std::size_t checked = 0;
+  auto check = [&](float y) {
+    const double exact = std::log(static_cast<double>(y));
+    const double got = kernels::logAtLeastOne(y);
+    if (y == 1.f) {
+      EXPECT_EQ(got, 0.0);
+      return;
+    }
+    const double rel = std::abs(got - exact) / exact;
+    if (rel > worst) {
+      worst = rel;
+      worst_at = y;
+    }
+    ++checked;
+  };
+  for (std::uint32_t b = lo_bits; b <= hi_bits && b >= lo_bits; b += 61) {
+    float y;
+    std::memcpy(&y, &b, sizeof(y));
+    check(y);
+  }
+  for (float y : {1.f, std::nextafter(1.f, 2.f), std::sqrt(2.f), std::nextafter(std::sqrt(2.f), 0.f),
+                  std::nextafter(std::sqrt(2.f), 2.f), 2.f, std::nextafter(2.f, 0.f), top})
+    check(y);
+  EXPECT_GT(checked, std::size_t{10'000'000});
+  EXPECT_LT(worst, 1e-6) << "worst at y = " << worst_at;
+}
+
+// w(0) is not rho'(0)/0 but its limit rho''(0); checked by a second central difference of the
+// exact loss, by the curvature of the float loss near 0, by continuity of w at 0, and against
+// the closed-form limits.
 TEST(RobustWeight, WeightAtZeroIsTheLimit) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
-    EXPECT_EQ(w.rho(0.0), 0.0);
+    EXPECT_EQ(w.rho(0.f), 0.f);
     const double h = 1e-5;  // below every kink parameter used here (Laplace eps >= 1e-3)
-    const double rho2 = (w.rho(h) - 2.0 * w.rho(0.0) + w.rho(-h)) / (h * h);
+    const double rho2 = (exactRho(w, h) - 2.0 * exactRho(w, 0.0) + exactRho(w, -h)) / (h * h);
     const float w0 = w.weight(0.f);
     EXPECT_NEAR(w0, rho2, 1e-5 * std::max(1.0, rho2));
+    // rho(u) = w(0) u^2 / 2 + O(u^4) below the kinks; u = 0.03 keeps 1 + u^2 / nu resolvable
+    // in float (relative rounding below 1e-4).
+    const float u = 0.03f * std::min(1.f, w.type == WeightFunction::L2 ? 1.f : w.param);
+    EXPECT_NEAR(w.rho(u) / (0.5 * u * u), w0, 2e-3 * std::max(1.f, w0));
     EXPECT_NEAR(w0, w.weight(1e-7f), 1e-5f * std::max(1.f, w0));
     EXPECT_NEAR(w0, w.weight(-1e-7f), 1e-5f * std::max(1.f, w0));
     float limit = 1.f;
@@ -128,15 +228,16 @@ TEST(RobustWeight, RhoIsContinuousAtKinks) {
       continue;
     }
     SCOPED_TRACE(describe(w));
-    for (double sign : {-1.0, 1.0}) {
-      const double k = sign * static_cast<double>(w.param);
-      const double d = 1e-9 * w.param;
-      const double below = w.rho(k - sign * d), above = w.rho(k + sign * d);
-      EXPECT_NEAR(below, above, 1e-7 * std::max(1.0, std::abs(above)));
-      const double h = 1e-6 * w.param;
-      const double slope_in = (w.rho(k) - w.rho(k - sign * h)) / h;
-      const double slope_out = (w.rho(k + sign * h) - w.rho(k)) / h;
-      EXPECT_NEAR(slope_in, slope_out, 1e-4 * std::max(1.0, std::abs(slope_out)));
+    for (float sign : {-1.f, 1.f}) {
+      const float k = sign * w.param;
+      // The floats on either side of the switch.
+      const float below = w.rho(std::nextafter(k, 0.f)), above = w.rho(std::nextafter(k, 2.f * k));
+      EXPECT_NEAR(below, above, 1e-6 * std::max(1.f, std::abs(above)));
+      // One-sided slopes over 0.1 % of k: each is off by h rho''/2 (rho'' jumps at the kink).
+      const float h = 1e-3f * w.param;
+      const double slope_in = (static_cast<double>(w.rho(k)) - w.rho(k - sign * h)) / h;
+      const double slope_out = (static_cast<double>(w.rho(k + sign * h)) - w.rho(k)) / h;
+      EXPECT_NEAR(slope_in, slope_out, 2e-3 * std::max(1.0, std::abs(slope_out)));
     }
   }
 }
@@ -144,45 +245,45 @@ TEST(RobustWeight, RhoIsContinuousAtKinks) {
 TEST(RobustWeight, SpotValuesOfTheFormulas) {
   const RobustWeight l2 = RobustWeight::withDefaultParam(WeightFunction::L2);
   EXPECT_EQ(l2.weight(123.f), 1.f);
-  EXPECT_DOUBLE_EQ(l2.rho(3.0), 4.5);
+  EXPECT_FLOAT_EQ(l2.rho(3.f), 4.5f);
 
   const RobustWeight huber{WeightFunction::Huber, 1.5f};
   EXPECT_EQ(huber.weight(0.75f), 1.f);
   EXPECT_EQ(huber.weight(-1.5f), 1.f);
   EXPECT_FLOAT_EQ(huber.weight(3.f), 0.5f);
   EXPECT_FLOAT_EQ(huber.weight(-6.f), 0.25f);
-  EXPECT_DOUBLE_EQ(huber.rho(1.0), 0.5);
-  EXPECT_DOUBLE_EQ(huber.rho(-3.0), 1.5 * (3.0 - 0.75));
+  EXPECT_FLOAT_EQ(huber.rho(1.f), 0.5f);
+  EXPECT_FLOAT_EQ(huber.rho(-3.f), 1.5f * (3.f - 0.75f));
 
   const RobustWeight laplace{WeightFunction::Laplace, 0.01f};
   EXPECT_FLOAT_EQ(laplace.weight(4.f), 0.25f);
   EXPECT_FLOAT_EQ(laplace.weight(-0.005f), 100.f);
-  EXPECT_NEAR(laplace.rho(-4.0), 4.0 - 0.005, 1e-9);
+  EXPECT_NEAR(laplace.rho(-4.f), 4.0 - 0.005, 1e-6);
 
   const RobustWeight cauchy{WeightFunction::Cauchy, 2.f};
   EXPECT_FLOAT_EQ(cauchy.weight(2.f), 0.5f);
   EXPECT_FLOAT_EQ(cauchy.weight(-4.f), 0.2f);
-  EXPECT_NEAR(cauchy.rho(2.0), 2.0 * std::log(2.0), 1e-12);
+  EXPECT_NEAR(cauchy.rho(2.f), 2.0 * std::log(2.0), 2e-6);
 
   const RobustWeight tukey{WeightFunction::Tukey, 4.f};
   EXPECT_FLOAT_EQ(tukey.weight(4.f / std::sqrt(2.f)), 0.25f);
   EXPECT_EQ(tukey.weight(4.f), 0.f);
   EXPECT_EQ(tukey.weight(-4.0001f), 0.f);
   EXPECT_EQ(tukey.weight(1e6f), 0.f);
-  EXPECT_NEAR(tukey.rho(5.0), 16.0 / 6.0, 1e-12);
-  EXPECT_NEAR(tukey.rho(4.0), 16.0 / 6.0, 1e-12);
+  EXPECT_NEAR(tukey.rho(5.f), 16.0 / 6.0, 1e-6);
+  EXPECT_NEAR(tukey.rho(4.f), 16.0 / 6.0, 1e-6);
 
   const RobustWeight t{WeightFunction::StudentT, 5.f};
   EXPECT_FLOAT_EQ(t.weight(std::sqrt(5.f)), 6.f / 10.f);
   EXPECT_FLOAT_EQ(t.weight(-1.f), 1.f);
-  EXPECT_NEAR(t.rho(std::sqrt(5.0)), 3.0 * std::log(2.0), 1e-12);
+  EXPECT_NEAR(t.rho(std::sqrt(5.f)), 3.0 * std::log(2.0), 3e-6);
 }
 
 TEST(RobustWeight, WeightsAreNonNegativeEvenAndNonIncreasing) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
     float prev_w = w.weight(0.f);
-    double prev_rho = 0.0;
+    float prev_rho = 0.f;
     for (int k = 0; k <= 100000; ++k) {
       const float u = 1e-3f * static_cast<float>(k);  // [0, 100]
       const float wu = w.weight(u);
@@ -190,9 +291,9 @@ TEST(RobustWeight, WeightsAreNonNegativeEvenAndNonIncreasing) {
       ASSERT_GE(wu, 0.f) << "u = " << u;
       ASSERT_EQ(wu, w.weight(-u)) << "u = " << u;
       ASSERT_LE(wu, prev_w) << "u = " << u;
-      const double r = w.rho(u);
-      ASSERT_GE(r, 0.0) << "u = " << u;
-      ASSERT_EQ(r, w.rho(-static_cast<double>(u))) << "u = " << u;
+      const float r = w.rho(u);
+      ASSERT_GE(r, 0.f) << "u = " << u;
+      ASSERT_EQ(r, w.rho(-u)) << "u = " << u;
       ASSERT_GE(r, prev_rho) << "u = " << u;
       prev_w = wu;
       prev_rho = r;
@@ -207,25 +308,18 @@ TEST(RobustWeight, WeightsAreNonNegativeEvenAndNonIncreasing) {
   }
 }
 
-TEST(RobustWeight, ComputeWeightsMatchesPerElementWeight) {
-  std::mt19937 rng(11);
-  std::normal_distribution<float> normal(0.f, 3.f);
-  std::vector<float> r(1037);  // not a multiple of any vector width
-  for (float& x : r) x = normal(rng);
-  r[0] = 0.f;
-  r[1] = 1e30f;
-  const float inv_sigma = 0.37f;
+// The loops of the alignment call the kernel of kernels::dispatch directly: the same values
+// as RobustWeight's one-at-a-time functions.
+TEST(RobustWeight, DispatchedKernelIsTheWeightFunction) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
-    std::vector<float> out(r.size(), -1.f);
-    w.computeWeights(r.data(), r.size(), inv_sigma, out.data());
-    std::vector<float> in_place = r;
-    w.computeWeights(in_place.data(), in_place.size(), inv_sigma, in_place.data());
-    for (std::size_t i = 0; i < r.size(); ++i) {
-      const float expected = w.weight(r[i] * inv_sigma);
-      ASSERT_FLOAT_EQ(out[i], expected) << "i = " << i;
-      ASSERT_FLOAT_EQ(in_place[i], expected) << "i = " << i;
-    }
+    kernels::dispatch(w, [&](auto kern) {
+      for (double u_sample : sampleResiduals()) {
+        const float u = static_cast<float>(u_sample);
+        ASSERT_EQ(kern.weight(u), w.weight(u)) << "u = " << u;
+        ASSERT_EQ(kern.rho(u), w.rho(u)) << "u = " << u;
+      }
+    });
   }
 }
 

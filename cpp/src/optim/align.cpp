@@ -1,6 +1,6 @@
 #include "densevo/optim/align.hpp"
 
-#include "densevo/optim/kernels.hpp"
+#include "densevo/robust/robust.hpp"
 #include "densevo/parallel/thread_pool.hpp"
 
 #if defined(__AVX2__)

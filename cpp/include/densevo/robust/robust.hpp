@@ -13,9 +13,9 @@
 /// rho(0) = 0; minimising sum_i rho(r_i / sigma) by Gauss-Newton with the weights held fixed
 /// in each iteration gives the normal equations J^T W J dx = -J^T W r.
 ///
-/// The weight functions take and return float and are branch-light so that they can run per
-/// pixel inside the alignment inner loop, possibly vectorised; the type dispatch is one switch
-/// on a loop-invariant value (RobustWeight::computeWeights hoists it out of the loop).
+/// The weight functions are the float kernels of namespace kernels, branch-free so that they
+/// run per pixel inside the alignment's inner loops, vectorised; the type dispatch is one
+/// switch on a loop-invariant value outside the loop (kernels::dispatch).
 ///
 /// References:
 ///  - P. J. Huber, "Robust Estimation of a Location Parameter", Ann. Math. Statist. 35(1), 1964.
@@ -28,6 +28,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <functional>
 #include <string>
 #include <vector>
@@ -51,45 +53,95 @@ enum class ScaleEstimator {
   Fixed,     ///< a constant supplied by the caller
 };
 
-namespace detail {
+/// Float kernels of the weight functions, w(u) and rho(u) of one type each, written
+/// branch-free so that a loop over residuals vectorises: these are the formulas the alignment
+/// runs (RobustWeight::weight and rho dispatch to them too, so the tests check this code).
+/// rho uses a fast logarithm (logAtLeastOne) because the cost is evaluated for every residual
+/// at every iteration.
+namespace kernels {
 
-// Weight kernels of a normalised residual u. Each is written with min/max instead of branches
-// so that a loop over pixels compiles to straight-line (vectorisable) code. The reciprocal of
-// the parameter is multiplied rather than divided, so that after inlining into a loop the
-// division is loop-invariant and hoisted.
-
-/// Huber: 1 for |u| <= k, k / |u| otherwise, i.e. k / max(|u|, k).
-inline float weightHuber(float u, float k) { return k / std::max(std::abs(u), k); }
-
-/// Laplace (L1): 1 / max(|u|, eps); eps bounds the weight of near-zero residuals by 1 / eps.
-inline float weightLaplace(float u, float eps) { return 1.f / std::max(std::abs(u), eps); }
-
-/// Cauchy: 1 / (1 + (u / c)^2).
-inline float weightCauchy(float u, float inv_c) {
-  const float x = u * inv_c;
-  return 1.f / (1.f + x * x);
+/// Natural logarithm of y >= 1 (finite): y = m 2^e with m in [sqrt(1/2), sqrt(2)),
+/// log m = 2 atanh(t), t = (m - 1)/(m + 1), |t| < 0.172, series to t^9 (truncation below
+/// 0.172^10 / 11, about 2e-9). The relative error against the exact logarithm is below 1e-6
+/// over [1, FLT_MAX] (tested: test_robust.cpp, FastLogarithm).
+inline float logAtLeastOne(float y) {
+  std::int32_t bits;
+  std::memcpy(&bits, &y, sizeof(bits));
+  std::int32_t mbits = (bits & 0x007fffff) | 0x3f800000;  // m in [1, 2)
+  // m >= sqrt(2): halve m (exponent field - 1) and count it in e. Integer arithmetic only, no
+  // select, so that a loop over this function vectorises.
+  const std::int32_t big = static_cast<std::int32_t>(mbits > 0x3fb504f3);
+  mbits -= big << 23;
+  const std::int32_t e = ((bits >> 23) & 0xff) - 127 + big;
+  float m;
+  std::memcpy(&m, &mbits, sizeof(m));
+  const float t = (m - 1.f) / (m + 1.f);
+  const float t2 = t * t;
+  const float s = 1.f + t2 * (1.f / 3.f + t2 * (1.f / 5.f + t2 * (1.f / 7.f + t2 * (1.f / 9.f))));
+  return 2.f * t * s + static_cast<float>(e) * 0.69314718f;
 }
 
-/// Tukey biweight: (1 - (u / c)^2)^2 for |u| <= c, 0 outside. Clamping (u / c)^2 at 1 makes
-/// the outside branch fall out of the same expression.
-inline float weightTukey(float u, float inv_c) {
-  const float x = u * inv_c;
-  const float s = 1.f - std::min(x * x, 1.f);
-  return s * s;
-}
+/// Least squares: w = 1, rho = u^2 / 2.
+struct L2 {
+  float weight(float) const { return 1.f; }
+  float rho(float u) const { return 0.5f * u * u; }
+};
+/// Huber (1964): w = k / max(|u|, k); rho = u^2 / 2 for |u| <= k, k (|u| - k / 2) beyond.
+struct Huber {
+  float k;
+  float weight(float u) const { return k / std::max(std::abs(u), k); }
+  float rho(float u) const {
+    const float a = std::abs(u);
+    return a <= k ? 0.5f * u * u : k * (a - 0.5f * k);
+  }
+};
+/// Laplace (L1) smoothed below eps: w = 1 / max(|u|, eps); rho = u^2 / (2 eps) for
+/// |u| <= eps, |u| - eps / 2 beyond.
+struct Laplace {
+  float eps;
+  float weight(float u) const { return 1.f / std::max(std::abs(u), eps); }
+  float rho(float u) const {
+    const float a = std::abs(u);
+    return a <= eps ? 0.5f * u * u / eps : a - 0.5f * eps;
+  }
+};
+/// Cauchy (Zhang 1997): w = 1 / (1 + (u / c)^2); rho = c^2 / 2 log(1 + (u / c)^2).
+struct Cauchy {
+  float c;
+  float weight(float u) const {
+    const float x = u / c;
+    return 1.f / (1.f + x * x);
+  }
+  float rho(float u) const {
+    const float x = u / c;
+    return 0.5f * c * c * logAtLeastOne(1.f + x * x);
+  }
+};
+/// Tukey biweight (Zhang 1997): w = (1 - (u / c)^2)^2 inside |u| <= c, 0 outside;
+/// rho = c^2 / 6 (1 - (1 - (u / c)^2)^3) inside, c^2 / 6 outside. Clamping 1 - (u / c)^2 at 0
+/// makes the outside fall out of the same expression.
+struct Tukey {
+  float c;
+  float weight(float u) const {
+    const float x = u / c;
+    const float s = std::max(1.f - x * x, 0.f);
+    return s * s;
+  }
+  float rho(float u) const {
+    const float x = u / c;
+    const float s = std::max(1.f - x * x, 0.f);
+    return c * c * (1.f / 6.f) * (1.f - s * s * s);
+  }
+};
+/// Student-t with nu degrees of freedom (Kerl et al. 2013): w = (nu + 1) / (nu + u^2);
+/// rho = (nu + 1) / 2 log(1 + u^2 / nu), the negative log-likelihood up to a constant.
+struct StudentT {
+  float nu;
+  float weight(float u) const { return (nu + 1.f) / (nu + u * u); }
+  float rho(float u) const { return 0.5f * (nu + 1.f) * logAtLeastOne(1.f + u * u / nu); }
+};
 
-/// Student-t: (nu + 1) / (nu + u^2), the weight of Kerl et al. 2013 written in u = r / sigma.
-inline float weightStudentT(float u, float nu) { return (nu + 1.f) / (nu + u * u); }
-
-/// Applies `kernel(u)` to u_i = r_i * inv_sigma for i in [0, n). Kept as a plain loop with no
-/// dependence between iterations, so that it vectorises.
-template <class Kernel>
-inline void applyWeightKernel(const float* r, std::size_t n, float inv_sigma, float* w,
-                              Kernel kernel) {
-  for (std::size_t i = 0; i < n; ++i) w[i] = kernel(r[i] * inv_sigma);
-}
-
-}  // namespace detail
+}  // namespace kernels
 
 /// A robust weight function with its tuning constant. A value type; cheap to copy.
 ///
@@ -132,64 +184,13 @@ struct RobustWeight {
   /// IRLS weight w(u) = rho'(u) / u of the normalised residual u = r / sigma, with w(0) the
   /// limit u -> 0 (= rho''(0)). Always finite and >= 0 for finite u and a valid `param`; even
   /// in u and non-increasing in |u|. At u = 0 the values are: 1 (L2, Huber, Cauchy, Tukey),
-  /// 1 / eps (Laplace), (nu + 1) / nu (Student-t).
+  /// 1 / eps (Laplace), (nu + 1) / nu (Student-t). The kernel the alignment runs, one value
+  /// at a time (loops use kernels::dispatch to hoist the switch).
   /// Precondition: validate() passes (not checked here: this runs per pixel).
-  float weight(float u) const {
-    switch (type) {
-      case WeightFunction::L2: return 1.f;
-      case WeightFunction::Huber: return detail::weightHuber(u, param);
-      case WeightFunction::Laplace: return detail::weightLaplace(u, param);
-      case WeightFunction::Cauchy: return detail::weightCauchy(u, 1.f / param);
-      case WeightFunction::Tukey: return detail::weightTukey(u, 1.f / param);
-      case WeightFunction::StudentT: return detail::weightStudentT(u, param);
-    }
-    return 1.f;
-  }
-
-  /// Writes w[i] = weight(r[i] * inv_sigma) for i in [0, n), with the type dispatch outside the
-  /// loop. `r` and `w` may be the same array. Precondition: validate() passes, inv_sigma > 0.
-  void computeWeights(const float* r, std::size_t n, float inv_sigma, float* w) const {
-    switch (type) {
-      case WeightFunction::L2:
-        std::fill(w, w + n, 1.f);
-        return;
-      case WeightFunction::Huber: {
-        const float k = param;
-        detail::applyWeightKernel(r, n, inv_sigma, w,
-                                  [k](float u) { return detail::weightHuber(u, k); });
-        return;
-      }
-      case WeightFunction::Laplace: {
-        const float eps = param;
-        detail::applyWeightKernel(r, n, inv_sigma, w,
-                                  [eps](float u) { return detail::weightLaplace(u, eps); });
-        return;
-      }
-      case WeightFunction::Cauchy: {
-        const float inv_c = 1.f / param;
-        detail::applyWeightKernel(r, n, inv_sigma, w,
-                                  [inv_c](float u) { return detail::weightCauchy(u, inv_c); });
-        return;
-      }
-      case WeightFunction::Tukey: {
-        const float inv_c = 1.f / param;
-        detail::applyWeightKernel(r, n, inv_sigma, w,
-                                  [inv_c](float u) { return detail::weightTukey(u, inv_c); });
-        return;
-      }
-      case WeightFunction::StudentT: {
-        const float nu = param;
-        detail::applyWeightKernel(r, n, inv_sigma, w,
-                                  [nu](float u) { return detail::weightStudentT(u, nu); });
-        return;
-      }
-    }
-    std::fill(w, w + n, 1.f);
-  }
+  inline float weight(float u) const;
 
   /// The loss rho(u) whose IRLS weight is weight(u): rho(0) = 0, rho even, rho'(u) = u w(u).
-  /// Used for the robust cost of an iterate (accept/reject decisions, reporting); evaluated in
-  /// double because it is summed over many pixels.
+  /// Used for the robust cost of an iterate (accept/reject decisions, reporting).
   ///  - L2:       u^2 / 2.
   ///  - Huber:    u^2 / 2 for |u| <= k, k (|u| - k / 2) otherwise (Huber 1964).
   ///  - Laplace:  u^2 / (2 eps) for |u| <= eps, |u| - eps / 2 otherwise: the L1 loss |u| with a
@@ -199,32 +200,41 @@ struct RobustWeight {
   ///  - StudentT: (nu + 1) / 2 * log(1 + u^2 / nu): the negative log-likelihood of a
   ///              t-distribution with nu degrees of freedom and unit scale, up to a constant
   ///              (Kerl et al. 2013).
+  /// Evaluated in float with the fast logarithm of the kernels: its absolute error is about
+  /// 1e-6 max(1, rho) (the rounding of 1 + x in float dominates for small u).
   /// Precondition: validate() passes.
-  double rho(double u) const {
-    const double p = param;
-    const double a = std::abs(u);
-    switch (type) {
-      case WeightFunction::L2: return 0.5 * u * u;
-      case WeightFunction::Huber: return a <= p ? 0.5 * u * u : p * (a - 0.5 * p);
-      case WeightFunction::Laplace: return a <= p ? 0.5 * u * u / p : a - 0.5 * p;
-      case WeightFunction::Cauchy: {
-        const double x = u / p;
-        return 0.5 * p * p * std::log1p(x * x);
-      }
-      case WeightFunction::Tukey: {
-        const double x = u / p;
-        const double s = 1.0 - std::min(x * x, 1.0);
-        return p * p / 6.0 * (1.0 - s * s * s);
-      }
-      case WeightFunction::StudentT: return 0.5 * (p + 1.0) * std::log1p(u * u / p);
-    }
-    return 0.5 * u * u;
-  }
+  inline float rho(float u) const;
 
   /// Checks `type` and `param`. Throws std::invalid_argument naming the field and the expected
   /// range: `param` must be finite and > 0 for every type except L2 (where it is ignored).
   void validate() const;
 };
+
+namespace kernels {
+
+/// Calls f(kernel) with the kernel of `w`: one switch outside the loop.
+template <class F>
+decltype(auto) dispatch(const RobustWeight& w, F&& f) {
+  switch (w.type) {
+    case WeightFunction::L2: return f(L2{});
+    case WeightFunction::Huber: return f(Huber{w.param});
+    case WeightFunction::Laplace: return f(Laplace{w.param});
+    case WeightFunction::Cauchy: return f(Cauchy{w.param});
+    case WeightFunction::Tukey: return f(Tukey{w.param});
+    case WeightFunction::StudentT: break;
+  }
+  return f(StudentT{w.param});
+}
+
+}  // namespace kernels
+
+inline float RobustWeight::weight(float u) const {
+  return kernels::dispatch(*this, [u](auto k) { return k.weight(u); });
+}
+
+inline float RobustWeight::rho(float u) const {
+  return kernels::dispatch(*this, [u](auto k) { return k.rho(u); });
+}
 
 /// Options of estimateScale. A value type; validate() checks the fields the chosen `type` uses.
 struct ScaleOptions {
