@@ -1,0 +1,136 @@
+/// @file align_options.hpp
+/// Options, statuses and results of the direct alignment (align.hpp).
+#pragma once
+
+#include "densevo/lie/se3.hpp"
+#include "densevo/robust/robust.hpp"
+
+#include <Eigen/Core>
+
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace densevo {
+
+enum class Solver { GaussNewton, LevenbergMarquardt };
+const char* toString(Solver s);
+/// "gn" / "gauss_newton" or "lm" / "levenberg_marquardt"; throws std::invalid_argument.
+Solver parseSolver(const std::string& s);
+
+/// Outcome of an alignment. Only Converged and MaxIterations are usable estimates.
+enum class AlignStatus {
+  Converged,        ///< the step or the relative cost decrease fell below its tolerance
+  MaxIterations,    ///< the finest level used all its iterations (estimate still usable)
+  TooFewResiduals,  ///< too few valid residuals: no depth, no texture, or no overlap
+  Degenerate,       ///< the data leave some direction of motion unconstrained
+  Diverged,         ///< the estimate ran away from the initial guess beyond the limits
+  NonFiniteStep,    ///< the solver produced a non-finite increment
+  Inconsistent,     ///< converged, but too few pixels agree: no common view (a jump, another scene)
+};
+const char* toString(AlignStatus s);
+
+/// The scale estimator's defaults inside the alignment (see AlignOptions::scale).
+inline ScaleOptions alignScaleDefaults() {
+  ScaleOptions s;
+  s.tolerance = 1e-3f;
+  return s;
+}
+
+/// Every option of the alignment, with defaults that work on TUM RGB-D data at 640x480.
+struct AlignOptions {
+  // Pyramid.
+  int levels = 4;        ///< pyramid levels used; coarsest level = levels - 1
+  int finest_level = 0;  ///< 0 = full resolution; 1 = half (the original DVO default)
+  int threads = 1;       ///< worker threads for the per-pixel passes (1 = serial)
+  // Solver.
+  Solver solver = Solver::GaussNewton;
+  int max_iterations = 20;                    ///< per level, unless overridden below
+  std::vector<int> max_iterations_per_level;  ///< optional, index = level
+  double step_tolerance = 1e-5;               ///< stop when ||delta|| (m, rad) is below this
+  double cost_tolerance = 1e-4;               ///< stop when the relative cost decrease is below this
+  /// Stop a level, without evaluating the step, when the step would move no sampled reference
+  /// point by more than this many pixels of that level; the step is still applied. 0 = off.
+  double step_pixel_tolerance = 0.1;
+  double lm_initial_lambda = 1e-4;            ///< Levenberg-Marquardt: initial damping
+  double lm_lambda_up = 4.0;                  ///< factor on rejection
+  double lm_lambda_down = 1.0 / 3.0;          ///< factor on acceptance
+  double lm_max_lambda = 1e8;                 ///< give up the level beyond this damping
+  // Photometric term.
+  RobustWeight weight{WeightFunction::StudentT, 5.f};
+  /// Scale estimator of the photometric residuals. The IRLS loop re-estimates the scale at every
+  /// linearisation, warm-started from the last one, so a relative tolerance of 1e-3 suffices:
+  /// a 0.1 % error in sigma changes the weights by less than 0.2 %.
+  ScaleOptions scale = alignScaleDefaults();
+  float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255) at level 0, halved per level
+  // Geometric term.
+  /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
+  /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry
+  /// the same depth image, which says nothing about the motion.
+  double geometric_weight = 0.0;
+  RobustWeight depth_weight{WeightFunction::StudentT, 5.f};
+  ScaleOptions depth_scale = alignScaleDefaults();
+  // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
+  // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
+  Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();
+  // Failure detection.
+  int min_residuals = 300;         ///< per level; a level with fewer is skipped, the finest fails
+  double min_valid_ratio = 0.05;   ///< finest level: valid residuals / selected points
+  /// Photometric consistency of the result: a residual "agrees" when |r| < inlier_threshold
+  /// (intensity in [0, 1]); fewer than min_inlier_ratio agreeing residuals -> Inconsistent.
+  /// Two views of one scene agree almost everywhere; unrelated images only by chance.
+  float inlier_threshold = 0.1f;
+  double min_inlier_ratio = 0.6;
+  double max_translation = 1.0;    ///< metres from the initial guess before Diverged
+  double max_rotation = 1.0;       ///< radians from the initial guess before Diverged
+  double degenerate_threshold = 1e-7;  ///< smallest eigenvalue of the normalised H
+  // Covariance.
+  /// Radius R of the spatial sandwich (HAC) estimate of the covariance: scores of pixels up
+  /// to R apart are treated as correlated (Bartlett weights). 0 = the plain inverse of the
+  /// normal equations, which assumes independent pixels and is over-confident.
+  int covariance_window = 2;
+
+  /// Throws std::invalid_argument naming the option and the expected range.
+  void validate() const;
+  int iterationsAt(int level) const {
+    return level < static_cast<int>(max_iterations_per_level.size()) ? max_iterations_per_level[level]
+                                                                      : max_iterations;
+  }
+};
+
+/// What happened on one pyramid level.
+struct LevelStatistics {
+  int level = 0;
+  int iterations = 0;
+  std::size_t points = 0;     ///< selected reference points
+  std::size_t residuals = 0;  ///< valid photometric residuals at the final estimate
+  std::size_t depth_residuals = 0;
+  double initial_cost = 0, final_cost = 0;
+  float sigma = 0, depth_sigma = 0;  ///< estimated residual scales
+  bool skipped = false;              ///< too few residuals on this level
+  std::vector<double> costs;         ///< cost before each step (frozen scale), then the final one
+  std::vector<double> step_norms;    ///< ||delta|| of each step tried
+};
+
+struct AlignResult {
+  SE3d T_cur_ref;  ///< maps points of the reference camera into the current camera
+  /// Covariance of delta in T_true = T_cur_ref * exp(delta) (right perturbation, [v; w]; the
+  /// increment acts on reference-camera coordinates).
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  /// The same uncertainty as a left perturbation, T_true = exp(delta_l) * T_cur_ref (current
+  /// camera coordinates): Adj(T) * covariance * Adj(T)^T, as in the lecture.
+  Eigen::Matrix<double, 6, 6> covariance_left = Eigen::Matrix<double, 6, 6>::Zero();
+  /// Information (inverse covariance before the correlation inflation) of the final level.
+  Eigen::Matrix<double, 6, 6> information = Eigen::Matrix<double, 6, 6>::Zero();
+  AlignStatus status = AlignStatus::TooFewResiduals;
+  bool ok = false;
+  int iterations = 0;        ///< all levels
+  double cost = 0;           ///< final robust cost (finest level, incl. prior)
+  double valid_ratio = 0;    ///< finest level: valid photometric residuals / selected points
+  double inlier_ratio = 0;   ///< finest level: share of residuals with |r| < inlier_threshold
+  double inflation = 1;      ///< trace(covariance * information) / 6: how much the HAC
+                             ///< estimate widens the independent-pixel covariance
+  std::vector<LevelStatistics> levels;  ///< coarsest first
+};
+
+}  // namespace densevo

@@ -1,0 +1,138 @@
+/// @file problem.hpp
+/// The data side of one alignment: the registered residual terms, their buffers, residual
+/// counts, sums, scales and weights on the current pyramid level, and the passes over them
+/// (evaluate, scale estimation, normal equations, cost, covariance scores). The aligner
+/// (align.cpp) runs the coarse-to-fine loop over it.
+///
+/// Every term is one TermState, and every pass is a loop over the terms: a new residual term is
+/// one ResidualTerm class plus one entry in registeredTerms (problem.cpp). The first term is the
+/// primary one: its residual count decides whether a level is used (min_residuals) and gives
+/// the valid and inlier ratios of the result.
+#pragma once
+
+#include "densevo/lie/se3.hpp"
+#include "densevo/odometry/frame.hpp"
+#include "densevo/optim/accumulate.hpp"
+#include "densevo/optim/align_options.hpp"
+#include "densevo/optim/covariance.hpp"
+#include "densevo/optim/normal_equations.hpp"
+#include "densevo/optim/residuals.hpp"
+#include "densevo/robust/robust.hpp"
+
+#include <Eigen/Core>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace densevo {
+
+/// How a residual term takes part in an alignment: the strategy that evaluates it and its
+/// robust model. Fixed for the alignment.
+struct TermSpec {
+  std::shared_ptr<const ResidualTerm> term;
+  RobustWeight weight;      ///< weight function of r / sigma
+  ScaleOptions scale;       ///< estimator of the term's sigma (re-estimated at every linearisation)
+  double term_weight = 1;   ///< factor on the term's normal equations, cost and scores
+  /// Residuals fewer than this at a linearisation: the term is left out of it (and out of the
+  /// covariance scores) but kept for the next.
+  std::size_t min_residuals = 0;
+  /// A scale below this means the term carries no information: it is dropped for the rest of
+  /// the alignment (0 = never).
+  float min_informative_sigma = 0.f;
+  /// The term reads the current depth gradient (LevelContext::cur_depth), and the reference
+  /// point selection adds the points of the depth term while an active term needs it.
+  bool needs_depth = false;
+};
+
+/// The state of one term on the current level: its buffer, per-chunk residual counts and sums,
+/// its scale and whether it still takes part.
+struct TermState {
+  TermSpec spec;
+  bool active = true;
+  ResidualBuffer* buf = nullptr;     ///< residuals of chunk k at [chunks.begin[k], + count[k])
+  std::vector<std::size_t> count;    ///< valid residuals per chunk (last evaluate)
+  std::size_t total = 0;             ///< sum of count
+  std::vector<double> cost;          ///< robust cost per chunk at the frozen scale (evaluate)
+  /// The first pass of the Student-t scale iteration at the frozen scale, per chunk, formed in
+  /// evaluate (the next linearisation starts there), and the 1/sigma it was formed with (0:
+  /// none).
+  std::vector<double> scale_pass;
+  float fused_inv = 0.f;
+  float sigma = -1.f;                ///< scale of the last linearisation (<= 0: none yet)
+  std::size_t reference_count = 0;   ///< residuals at the last linearisation (see dataCost)
+};
+
+/// The terms of AlignOptions, in order: photometric (always), depth (geometric_weight > 0).
+std::vector<TermSpec> registeredTerms(const AlignOptions& options);
+
+class AlignmentProblem {
+ public:
+  /// Throws std::invalid_argument for invalid options or mismatched frames. `terms` defaults
+  /// to registeredTerms(options); at least one.
+  AlignmentProblem(const RgbdFrame& reference, const RgbdFrame& current, const AlignOptions& options);
+  AlignmentProblem(const RgbdFrame& reference, const RgbdFrame& current, const AlignOptions& options,
+                   std::vector<TermSpec> terms);
+  ~AlignmentProblem();
+  AlignmentProblem(const AlignmentProblem&) = delete;
+  AlignmentProblem& operator=(const AlignmentProblem&) = delete;
+
+  const AlignOptions& options() const { return opt_; }
+  /// Switches to pyramid level l (reference points, current images, intrinsics).
+  void setLevel(int l);
+  int level() const { return level_; }
+  const LevelContext& context() const { return ctx_; }
+  const ReferencePoints& points() const { return *ctx_.ref; }
+
+  /// Pass 1: residuals and Jacobians of every active term at T into the chunks' segments. With
+  /// `frozen`, the robust cost and first scale pass of each chunk at the terms' current sigma
+  /// (when > 0) are formed in the same pass, while the chunk's residuals are in cache.
+  void evaluate(const SE3d& T, bool frozen = false);
+  /// Scales of the active terms (warm-started from their sigma) and the normal equations of
+  /// the data, from the last evaluate; sets each term's reference_count.
+  NormalEquations linearize();
+  /// Data cost of the last (frozen) evaluate, each term's cost normalised to its
+  /// reference_count, so that points leaving the image do not look like a cost decrease.
+  double dataCost() const;
+  /// Forgets the scales (each level starts afresh: scales differ between levels).
+  void resetScales();
+
+  /// Records a step taken after the last evaluate without evaluating it: the covariance
+  /// scores use the residuals' linear prediction r + J delta (cleared by evaluate).
+  void setPendingStep(const Eigen::Matrix<double, 6, 1>& delta);
+  /// Score covariance (covariance.hpp) of the terms that took part in the last linearisation.
+  Eigen::Matrix<double, 6, 6> scoreCovariance(int radius);
+
+  /// Largest displacement (pixels of the level) that delta applied at T causes on a sample of
+  /// the reference points, to first order.
+  double stepPixels(const SE3d& T, const Eigen::Matrix<double, 6, 1>& delta) const;
+  /// Residuals of the primary term in the last evaluate.
+  std::size_t primaryCount() const { return terms_.front().total; }
+  /// Share of the primary term's residuals with |r| < threshold.
+  double inlierRatio(float threshold) const;
+
+  std::vector<TermState>& terms() { return terms_; }
+  const std::vector<TermState>& terms() const { return terms_; }
+  /// The term whose strategy is called `name`, or nullptr.
+  TermState* find(const std::string& name);
+
+ private:
+  struct Workspace;
+  class Lease;
+  float estimateSigma(TermState& t);
+  bool needsDepth() const;
+
+  const RgbdFrame& ref_;
+  const RgbdFrame& cur_;
+  AlignOptions opt_;
+  std::unique_ptr<Lease> lease_;
+  std::vector<TermState> terms_;
+  Chunks chunks_;
+  std::vector<double> chunk_sum_;          // per-chunk partial sums of scalar passes
+  std::vector<NormalEquations> parts_;     // per-chunk partial normal equations
+  LevelContext ctx_;
+  int level_ = -1;
+  float pending_[6] = {0, 0, 0, 0, 0, 0};
+};
+
+}  // namespace densevo
