@@ -4,6 +4,8 @@
 #include "densevo/lie/se3.hpp"
 #include "densevo/odometry/frame.hpp"
 #include "densevo/optim/align.hpp"
+#include "densevo/parallel/buffer_cache.hpp"
+#include "densevo/parallel/thread_pool.hpp"
 #include "densevo/robust/robust.hpp"
 
 #include <Eigen/Dense>
@@ -11,6 +13,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/optional.h>
+#include <nanobind/stl/pair.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
@@ -207,6 +210,39 @@ NB_MODULE(_core, m) {
           return Eigen::Vector3d(SO3d::fromMatrix(M).log());
         },
         "R"_a, "Logarithm of SO(3): 3x3 rotation matrix -> rotation vector (angle in [0, pi]).");
+
+  // ---------------------------------------------------------------- Parallel policy
+  m.def("thread_pool_spin_us", &threadPoolSpinMicroseconds,
+        "How long idle worker threads spin before they sleep, in microseconds. Precedence: the last "
+        "set_thread_pool_spin_us call, else the environment variable DENSEVO_SPIN_US (read once, at the "
+        "first use), else 30000 (a frame interval at 30 Hz).");
+  m.def(
+      "set_thread_pool_spin_us",
+      [](long us) {
+        if (us < 0 || us > kMaxSpinMicroseconds)
+          valueError("spin_us: expected 0.." + std::to_string(kMaxSpinMicroseconds) + " microseconds, got " +
+                     std::to_string(us));
+        setThreadPoolSpinMicroseconds(us);
+      },
+      "spin_us"_a,
+      "Sets how long idle worker threads spin before they sleep (0..10000000 us), for every pool, existing "
+      "ones included. 0 lets a host on battery keep no core awake between frames, at the cost of a wake-up "
+      "per pass; the default 30000 keeps the workers awake from one frame to the next at 30 Hz. Overrides "
+      "DENSEVO_SPIN_US.");
+  m.def(
+      "buffer_cache_limits",
+      []() {
+        const BufferCacheLimits l = bufferCacheLimits();
+        return std::make_pair(l.max_bytes, l.max_blocks);
+      },
+      "(max_bytes, max_blocks) of the process-wide cache of freed frame buffers (defaults 64 MiB, 128).");
+  m.def(
+      "set_buffer_cache_limits",
+      [](std::size_t max_bytes, std::size_t max_blocks) { setBufferCacheLimits({max_bytes, max_blocks}); },
+      "max_bytes"_a = kMaxCachedBytes, "max_blocks"_a = kMaxCachedBlocks,
+      "Bounds the process-wide cache of freed frame buffers (about two frames of 640x480 with the defaults, "
+      "64 MiB and 128 buffers); cached buffers beyond the new limits are freed at once. 0 caches nothing.");
+  m.def("cached_buffer_bytes", []() { return cachedBufferBytes(); }, "Bytes of freed frame buffers held by the cache.");
 
   // ---------------------------------------------------------------- Camera
   nb::class_<PinholeCamera>(m, "PinholeCamera",

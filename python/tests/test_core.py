@@ -358,3 +358,45 @@ def test_real_pairs_against_interpolated_ground_truth():
     print(f"per-pair RMSE {rmse[0]:.2f} mm {rmse[1]:.3f} deg (no motion: {rmse_zero[0]:.2f} mm {rmse_zero[1]:.3f} deg)")
     assert rmse[0] < 7.0 and rmse[1] < 0.5
     assert rmse[0] < 0.75 * rmse_zero[0] and rmse[1] < 0.75 * rmse_zero[1]
+
+
+# --------------------------------------------------------------------------- parallel policy
+
+def test_thread_pool_spin_is_an_option_with_a_documented_default():
+    before = densevo.thread_pool_spin_us()
+    env = os.environ.get("DENSEVO_SPIN_US")
+    if env is None:
+        assert before == 30000
+    try:
+        densevo.set_thread_pool_spin_us(0)
+        assert densevo.thread_pool_spin_us() == 0
+        # Workers that sleep at once still give the same result, bit for bit.
+        a, b = frames_of(synth.render_pair(np.array(MOTIONS["combined"]), noise=True, seed=4,
+                                           camera=synth.Camera.default(320, 240)))
+        options = densevo.AlignOptions(threads=2)
+        sleeping = densevo.align(a, b, options).T_cur_ref
+        densevo.set_thread_pool_spin_us(30000)
+        np.testing.assert_array_equal(densevo.align(a, b, options).T_cur_ref, sleeping)
+        for bad in (-1, 10_000_001):
+            with pytest.raises(ValueError, match="spin_us"):
+                densevo.set_thread_pool_spin_us(bad)
+    finally:
+        densevo.set_thread_pool_spin_us(before)
+
+
+def test_buffer_cache_limits_are_configurable():
+    before = densevo.buffer_cache_limits()
+    assert before == (64 << 20, 128)
+    try:
+        densevo.set_buffer_cache_limits(max_bytes=0)
+        assert densevo.buffer_cache_limits() == (0, 128)
+        assert densevo.cached_buffer_bytes() == 0
+        pair = synth.render_pair(np.array(MOTIONS["combined"]), noise=False, seed=1,
+                                 camera=synth.Camera.default(320, 240))
+        a, b = frames_of(pair)
+        densevo.align(a, b)
+        del a, b
+        assert densevo.cached_buffer_bytes() == 0  # nothing kept
+    finally:
+        densevo.set_buffer_cache_limits(*before)
+    assert densevo.buffer_cache_limits() == before
