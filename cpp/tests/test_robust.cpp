@@ -123,9 +123,9 @@ TEST(RobustWeight, WeightEqualsRhoDerivativeOverU) {
 }
 
 // The same property on the float loss the solver sums (fast logarithm included): central
-// differences of rho in float with a step of 1 % of |u|, so that the rounding of rho (about
-// 1e-7 of its value) stays far below the step's effect. Kinks and the neighbourhood of 0,
-// where a float difference of a log-based loss has no accuracy left, are left out.
+// differences of rho in float with a step of 1 % of |u|, at least 0.02, so that the rounding
+// of rho (of 1 + x in float, for the log-based losses) stays far below the step's effect.
+// Kinks and |u| < 0.05 are left out.
 TEST(RobustWeight, FloatRhoDerivativeOverUIsTheWeight) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
@@ -133,27 +133,31 @@ TEST(RobustWeight, FloatRhoDerivativeOverUIsTheWeight) {
     for (double u_sample : sampleResiduals()) {
       const float u = static_cast<float>(u_sample);
       if (std::abs(u) < 0.05f || std::abs(u) > 100.f) continue;
-      const float h = 0.01f * std::abs(u);
+      const float h = std::max(0.01f * std::abs(u), 0.02f);
       if (nearKink(w, u, 2.0 * h)) continue;
       const double drho = (static_cast<double>(w.rho(u + h)) - static_cast<double>(w.rho(u - h))) /
                           (static_cast<double>(u + h) - static_cast<double>(u - h));
       const double expected = static_cast<double>(w.weight(u)) * u;
-      // Truncation (h^2 / 6 times the third derivative, at most 1e-4 of rho' here) plus rounding.
-      ASSERT_NEAR(drho, expected, 2e-3 * std::max(0.05, std::abs(expected))) << "u = " << u;
+      // Truncation, h^2 / 6 times the third derivative: below 1e-4 of rho' for the smooth
+      // losses; Tukey's |rho'''| reaches 8 / c at the kink, where rho' itself goes to 0.
+      const double trunc = w.type == WeightFunction::Tukey ? 2.0 * h * h / 6.0 * 8.0 / w.param : 0.0;
+      ASSERT_NEAR(drho, expected, 2e-3 * std::max(0.05, std::abs(expected)) + trunc) << "u = " << u;
       ++checked;
     }
     EXPECT_GT(checked, 1500);
   }
 }
 
-// The float loss against the exact one over the whole range the solver sees.
+// The float loss against the exact one over the whole range the solver sees: the fast
+// logarithm (1e-6 relative) and the rounding of 1 + x in float (6e-8 absolute in x) give at
+// most 3e-6 max(1, rho).
 TEST(RobustWeight, FloatRhoMatchesTheExactLoss) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
     for (double u_sample : sampleResiduals()) {
       const float u = static_cast<float>(u_sample);
       const double exact = exactRho(w, u);
-      ASSERT_NEAR(w.rho(u), exact, 1e-6 * std::max(1.0, exact)) << "u = " << u;
+      ASSERT_NEAR(w.rho(u), exact, 3e-6 * std::max(1.0, exact)) << "u = " << u;
     }
   }
 }
@@ -309,15 +313,16 @@ TEST(RobustWeight, WeightsAreNonNegativeEvenAndNonIncreasing) {
 }
 
 // The loops of the alignment call the kernel of kernels::dispatch directly: the same values
-// as RobustWeight's one-at-a-time functions.
+// as RobustWeight's one-at-a-time functions, up to the compiler's contraction of a multiply
+// and an add into one FMA, which may differ between the two inlined copies (a few ulp).
 TEST(RobustWeight, DispatchedKernelIsTheWeightFunction) {
   for (const RobustWeight& w : weightsUnderTest()) {
     SCOPED_TRACE(describe(w));
     kernels::dispatch(w, [&](auto kern) {
       for (double u_sample : sampleResiduals()) {
         const float u = static_cast<float>(u_sample);
-        ASSERT_EQ(kern.weight(u), w.weight(u)) << "u = " << u;
-        ASSERT_EQ(kern.rho(u), w.rho(u)) << "u = " << u;
+        ASSERT_FLOAT_EQ(kern.weight(u), w.weight(u)) << "u = " << u;
+        ASSERT_FLOAT_EQ(kern.rho(u), w.rho(u)) << "u = " << u;
       }
     });
   }

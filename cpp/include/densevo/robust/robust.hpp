@@ -200,8 +200,8 @@ struct RobustWeight {
   ///  - StudentT: (nu + 1) / 2 * log(1 + u^2 / nu): the negative log-likelihood of a
   ///              t-distribution with nu degrees of freedom and unit scale, up to a constant
   ///              (Kerl et al. 2013).
-  /// Evaluated in float with the fast logarithm of the kernels: its absolute error is about
-  /// 1e-6 max(1, rho) (the rounding of 1 + x in float dominates for small u).
+  /// Evaluated in float with the fast logarithm of the kernels: within 3e-6 max(1, rho) of
+  /// the exact loss (the fast logarithm's 1e-6 and the rounding of 1 + x in float; tested).
   /// Precondition: validate() passes.
   inline float rho(float u) const;
 
