@@ -7,6 +7,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
+#include <string>
+
 using namespace densevo;
 using Vector6d = Eigen::Matrix<double, 6, 1>;
 
@@ -149,3 +153,94 @@ TEST(Residuals, InvalidPointsAreDropped) {
                                            c.ref->size(), buf, 0),
             0u);
 }
+
+// ---- Analytic textures: every Jacobian entry against central differences -------------------
+
+namespace {
+
+/// Current image: a smooth sinusoid of wavelengths 480 and 560 px. Its central-difference
+/// gradient is the derivative times sin(w)/w (1 - 3e-5 here) and its bilinear interpolation is
+/// within w^2/8 (2e-5) of the gradient in between, so the term's image Jacobian is within
+/// about 5e-5 of the exact one.
+constexpr double kWu = 2 * M_PI / 480, kWv = 2 * M_PI / 560;
+double sinusoid(double u, double v) { return 0.5 + 0.2 * std::sin(kWu * u + 0.4) * std::cos(kWv * v - 0.3); }
+
+/// Depth of a tilted plane: 1 / Z = a + b x + c y, (x, y) = K^-1 (u, v) (a smooth depth map).
+double planeDepth(const PinholeCamera& cam, double a, double b, double c, double u, double v) {
+  return 1.0 / (a + b * (u - cam.cx()) / cam.fx() + c * (v - cam.cy()) / cam.fy());
+}
+
+struct AnalyticPair {
+  PinholeCamera cam = test::testCamera(320, 240);
+  std::unique_ptr<RgbdFrame> ref, cur;
+  SE3d T_cur_ref;
+  AnalyticPair() {
+    Image<float> I(cam.width(), cam.height()), Zr(cam.width(), cam.height()), Zc(cam.width(), cam.height());
+    for (int v = 0; v < cam.height(); ++v)
+      for (int u = 0; u < cam.width(); ++u) {
+        I(u, v) = static_cast<float>(sinusoid(u, v));
+        Zr(u, v) = static_cast<float>(planeDepth(cam, 1 / 1.5, 0.1, -0.08, u, v));
+        Zc(u, v) = static_cast<float>(planeDepth(cam, 1 / 1.6, -0.05, 0.12, u, v));
+      }
+    ref = test::makeFrame(cam, I, Zr);
+    cur = test::makeFrame(cam, I, Zc);
+    Vector6d xi;
+    xi << 0.02, -0.015, 0.03, 0.01, -0.015, 0.012;
+    T_cur_ref = SE3d::exp(xi);
+  }
+};
+
+/// The residual of reference point i at T from the continuous textures, in double: what the
+/// term's float evaluation approximates.
+double analyticResidual(const AnalyticPair& p, const ReferencePoints& pts, std::size_t i, bool depth, const SE3d& T) {
+  const Eigen::Vector3d q = T * Eigen::Vector3d(pts.x[i], pts.y[i], pts.z[i]);
+  const double u = p.cam.fx() * q.x() / q.z() + p.cam.cx(), v = p.cam.fy() * q.y() / q.z() + p.cam.cy();
+  if (depth) return planeDepth(p.cam, 1 / 1.6, -0.05, 0.12, u, v) - q.z();
+  return pts.intensity[i] - sinusoid(u, v);
+}
+
+void checkAnalytic(const ResidualTerm& term, bool depth) {
+  AnalyticPair p;
+  LevelContext c;
+  c.ref = &p.ref->referencePoints(0, {0.f, depth});  // every pixel with depth
+  c.cur_intensity = &p.cur->intensityGradient(0);
+  c.cur_depth = &p.cur->depthGradient(0);
+  c.fx = static_cast<float>(p.cam.fx());
+  c.fy = static_cast<float>(p.cam.fy());
+  c.cx = static_cast<float>(p.cam.cx());
+  c.cy = static_cast<float>(p.cam.cy());
+  ASSERT_GT(c.ref->size(), 10000u);
+  int used = 0;
+  double worst = 0;
+  for (std::size_t i = 0; i < c.ref->size(); i += c.ref->size() / 500 + 1) {
+    Eigen::Matrix<double, 1, 6> Ja;
+    const double r = residualAt(term, c, i, p.T_cur_ref, &Ja);
+    if (!std::isfinite(r)) continue;  // warped outside the image
+    // The term evaluates the same function as the continuous model (up to the image
+    // interpolation, at most a few 1e-6 here).
+    ASSERT_NEAR(r, analyticResidual(p, *c.ref, i, depth, p.T_cur_ref), 2e-5) << term.name() << " point " << i;
+    auto f = [&](const Vector6d& d) {
+      Eigen::Matrix<double, 1, 1> out;
+      out(0) = analyticResidual(p, *c.ref, i, depth, p.T_cur_ref * SE3d::exp(d));
+      return out;
+    };
+    const Eigen::MatrixXd Jn = test::numericalJacobian(f, Vector6d::Zero().eval(), 1e-6);
+    const double scale = Jn.cwiseAbs().maxCoeff();
+    ASSERT_GT(scale, 0.0);
+    for (int k = 0; k < 6; ++k) {
+      const double err = std::abs(Ja(k) - Jn(0, k)) / scale;
+      worst = std::max(worst, err);
+      ASSERT_LT(err, 1e-4) << term.name() << " point " << i << " entry " << k << ": analytic " << Ja(k)
+                           << ", numerical " << Jn(0, k);
+    }
+    ++used;
+  }
+  EXPECT_GT(used, 300) << term.name();
+  ::testing::Test::RecordProperty(std::string(term.name()) + "_worst_relative_entry_error", std::to_string(worst));
+}
+
+}  // namespace
+
+TEST(Residuals, PhotometricJacobianOnAnalyticTexturesEntryByEntry) { checkAnalytic(PhotometricResidual(), false); }
+
+TEST(Residuals, DepthJacobianOnAnalyticDepthEntryByEntry) { checkAnalytic(DepthResidual(), true); }

@@ -11,13 +11,6 @@
 
 namespace densevo {
 
-void ResidualBuffer::move(std::size_t to, std::size_t from, std::size_t n) {
-  if (to == from || n == 0) return;
-  std::memmove(r.data() + to, r.data() + from, n * sizeof(float));
-  for (auto& c : j) std::memmove(c.data() + to, c.data() + from, n * sizeof(float));
-  std::memmove(point.data() + to, point.data() + from, n * sizeof(std::int32_t));
-}
-
 namespace {
 
 /// Bilinear lookup of the four channels of a Texel4 image at (x, y), inside the image. With AVX2

@@ -34,9 +34,6 @@ struct ResidualBuffer {
     for (auto& c : j) c.resize(n);
     point.resize(n);
   }
-  /// Moves entries [from, from + n) to [to, to + n) (to <= from); used to compact the
-  /// per-thread chunks into one contiguous run.
-  void move(std::size_t to, std::size_t from, std::size_t n);
 };
 
 /// Everything one residual evaluation needs about one pyramid level.
