@@ -1,4 +1,4 @@
-"""The ``densevo`` command line: ``run``, ``eval``, ``synth`` and ``demo``.
+"""The ``densevo`` command line: ``run``, ``batch``, ``eval``, ``synth`` and ``demo``.
 
 Parsing and printing only; the work is done by :mod:`densevo.odometry`, :mod:`densevo.eval`,
 :mod:`densevo.synth` and :mod:`densevo.plot`. Error policy: bad input (any
@@ -28,7 +28,7 @@ def _one_line(exc: BaseException) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all commands."""
-    from . import demo, eval_cmd, run, synth_cmd
+    from . import batch_cmd, demo, eval_cmd, run, synth_cmd
 
     common = argparse.ArgumentParser(add_help=False)
     # SUPPRESS: a subcommand's default must not override a --debug given before it.
@@ -46,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     parents: List[argparse.ArgumentParser] = [common]
     run.add_parser(sub, parents)
+    batch_cmd.add_parser(sub, parents)
     eval_cmd.add_parser(sub, parents)
     synth_cmd.add_parser(sub, parents)
     demo.add_parser(sub, parents)

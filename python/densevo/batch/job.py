@@ -1,0 +1,201 @@
+"""One batch job: the ``densevo run`` code path applied to one :class:`JobSpec`.
+
+This module is the only place where the batch touches the run machinery: it builds the options
+as ``densevo run --config`` does (:func:`densevo.cli.config.build_options`), resolves the camera
+as ``run`` does and calls the same :func:`densevo.cli.run.track_and_report` (which calls
+:func:`densevo.odometry.run_sequence`), so a job's trajectory is byte for byte the one of
+``densevo run SEQUENCE --config <folder>/options.json``.
+
+Folder of a job::
+
+    options.json            the config mapping (a valid ``densevo run --config`` file) and the
+                            resolved options, camera and sequence
+    trajectory.txt          TUM trajectory, written as the run goes
+    trajectory.txt.frames.csv   per-frame CSV (status, iterations, time, covariance, pose)
+    metrics.json            ATE, RPE, fps, failed and skipped frames (the ``run --json`` object)
+    job.log                 what the run printed on stderr
+    done.json               written last, atomically: the job is finished (see :func:`finished`)
+
+A job with a trajectory and frames file but no ``done.json`` was interrupted; running it again
+continues it with ``densevo run --resume``'s machinery, or starts it over when that refuses
+(other settings, damaged files). A job never raises: every failure is a :class:`JobResult` with
+status ``failed`` and a one-line error.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+from .. import io as dio
+from ..cli.config import build_options
+from ..cli.run import camera_list, resolve_camera, track_and_report
+from ..cli.sidecar import sidecar_path
+from ..errors import DensevoError, InputError
+from .plan import JobSpec
+
+__all__ = ["DONE", "JobResult", "METRICS", "OPTIONS", "TRAJECTORY", "finished", "one_line",
+           "run_job"]
+
+TRAJECTORY = "trajectory.txt"
+OPTIONS = "options.json"
+METRICS = "metrics.json"
+DONE = "done.json"
+LOG = "job.log"
+
+#: Statuses of a job: tracked now, continued from an interrupted run, finished by an earlier
+#: batch (not run again), failed, or stopped part-way (by a signal or a cancelled task).
+STATUSES = ("ok", "resumed", "cached", "failed", "interrupted")
+
+
+@dataclass
+class JobResult:
+    """What a job reports back (small and JSON-ready: it travels through Ray's object store)."""
+
+    sequence: str
+    sequence_name: str
+    config_name: str
+    folder: str
+    status: str
+    error: str = ""
+    metrics: Dict[str, Any] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("ok", "resumed", "cached")
+
+    def to_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line, as the command line reports errors."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, (DensevoError, ValueError, OSError)):
+        return text
+    return f"unexpected {type(exc).__name__}: {text}"
+
+
+def _result(spec: JobSpec, status: str, **kwargs: Any) -> JobResult:
+    return JobResult(sequence=spec.sequence, sequence_name=spec.sequence_name,
+                     config_name=spec.config_name, folder=spec.folder, status=status, **kwargs)
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    """Write ``obj`` to a temporary file beside ``path``, flush it to disk, then rename it over
+    ``path``: a reader sees the old file or the whole new one, never a part."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(obj, f, indent=1, sort_keys=True, allow_nan=False)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def finished(spec: JobSpec) -> Optional[JobResult]:
+    """The result of a job that an earlier batch finished with the same settings
+    (``done.json`` holds the spec's :meth:`~JobSpec.key`), with status ``cached``; else None."""
+    done = Path(spec.folder) / DONE
+    try:
+        record = json.loads(done.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("key") != spec.key():
+        return None
+    if not (Path(spec.folder) / TRAJECTORY).is_file():
+        return None
+    return _result(spec, "cached", metrics=dict(record.get("metrics") or {}))
+
+
+def _config_for_run(options_dict: Dict[str, Any]) -> Dict[str, Any]:
+    """The resolved options as a ``densevo run --config`` mapping. The alignment's own
+    ``prior_information`` is left out: the odometry's field of that name is the one a config
+    sets (it is replaced by the odometry's prior in every alignment)."""
+    config = json.loads(json.dumps(options_dict))
+    config.get("align", {}).pop("prior_information", None)
+    return config
+
+
+def _track(spec: JobSpec, folder: Path) -> JobResult:
+    options = build_options(spec.config, source=f"configuration {spec.config_name}")
+    sequence = dio.load_sequence(spec.sequence)
+    rgb = dio.read_rgb(sequence.rgb_paths[0])
+    camera, camera_source, warning = resolve_camera(
+        sequence, spec.camera, (rgb.shape[1], rgb.shape[0])
+    )
+    if warning:
+        print(f"densevo: warning: {warning}", file=sys.stderr)
+    traj_path = folder / TRAJECTORY
+    frames_path = sidecar_path(traj_path)
+    _write_json_atomic(folder / OPTIONS, {
+        "config": _config_for_run(options.to_dict()),
+        "plan_config": spec.config,
+        "sequence": spec.sequence,
+        "camera": camera_list(camera),
+        "camera_source": camera_source,
+        "max_frames": spec.max_frames,
+    })
+
+    resume = frames_path.is_file()
+    outcome = None
+    if resume:
+        try:
+            outcome = track_and_report(
+                sequence, camera, camera_source, options, traj_path,
+                max_frames=spec.max_frames, resume=True, quiet=True,
+            )
+        except InputError as exc:
+            if not str(exc).startswith("cannot resume"):
+                raise
+            print(f"densevo: {exc}; starting over", file=sys.stderr)
+            resume = False
+    if outcome is None:
+        outcome = track_and_report(
+            sequence, camera, camera_source, options, traj_path,
+            max_frames=spec.max_frames, resume=False, quiet=True,
+        )
+    if outcome.status != 0:
+        return _result(spec, "interrupted",
+                       error=f"interrupted after {outcome.summary.get('frames', 0)} frames")
+    metrics = dict(outcome.summary)
+    _write_json_atomic(folder / METRICS, metrics)
+    _write_json_atomic(folder / DONE, {"key": spec.key(), "metrics": metrics,
+                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    return _result(spec, "resumed" if resume and metrics.get("resumed_from") else "ok",
+                   metrics=metrics)
+
+
+def run_job(spec: JobSpec) -> Dict[str, Any]:
+    """Run one job into ``spec.folder``; returns :meth:`JobResult.to_dict` (never raises for a
+    bad input or a failing run: that is a ``failed`` result with the one-line error, also
+    written at the end of the job's log)."""
+    t0 = time.perf_counter()
+    folder = Path(spec.folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / DONE).unlink(missing_ok=True)
+        log = open(folder / LOG, "a", encoding="utf-8")
+    except OSError as exc:
+        result = _result(spec, "failed", error=f"cannot write job folder {folder}: {one_line(exc)}")
+        return result.to_dict()
+    with log, contextlib.redirect_stderr(log):
+        try:
+            result = _track(spec, folder)
+        except Exception as exc:  # noqa: BLE001 - isolated: reported, the other jobs go on
+            result = _result(spec, "failed", error=one_line(exc))
+            if not isinstance(exc, (DensevoError, ValueError, OSError)):
+                traceback.print_exc(file=log)
+            log.write(f"densevo: error: {result.error}\n")
+        except KeyboardInterrupt:
+            result = _result(spec, "interrupted", error="interrupted")
+    result.seconds = time.perf_counter() - t0
+    return result.to_dict()
