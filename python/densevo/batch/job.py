@@ -4,12 +4,13 @@ This module is the only place where the batch touches the run machinery: it buil
 as ``densevo run --config`` does (:func:`densevo.cli.config.build_options`), resolves the camera
 as ``run`` does and calls the same :func:`densevo.cli.run.track_and_report` (which calls
 :func:`densevo.odometry.run_sequence`), so a job's trajectory is byte for byte the one of
-``densevo run SEQUENCE --config <folder>/options.json``.
+``densevo run SEQUENCE --config <folder>/options.json`` (with ``--camera`` and
+``--max-frames`` as in ``job.json``).
 
 Folder of a job::
 
-    options.json            the config mapping (a valid ``densevo run --config`` file) and the
-                            resolved options, camera and sequence
+    options.json            every option of the run, as a ``densevo run --config`` file
+    job.json                the sequence, the plan's configuration, the camera, max_frames
     trajectory.txt          TUM trajectory, written as the run goes
     trajectory.txt.frames.csv   per-frame CSV (status, iterations, time, covariance, pose)
     metrics.json            ATE, RPE, fps, failed and skipped frames (the ``run --json`` object)
@@ -46,6 +47,7 @@ __all__ = ["DONE", "JobResult", "METRICS", "OPTIONS", "TRAJECTORY", "finished", 
 
 TRAJECTORY = "trajectory.txt"
 OPTIONS = "options.json"
+JOB = "job.json"
 METRICS = "metrics.json"
 DONE = "done.json"
 LOG = "job.log"
@@ -136,13 +138,11 @@ def _track(spec: JobSpec, folder: Path) -> JobResult:
         print(f"densevo: warning: {warning}", file=sys.stderr)
     traj_path = folder / TRAJECTORY
     frames_path = sidecar_path(traj_path)
-    _write_json_atomic(folder / OPTIONS, {
-        "config": _config_for_run(options.to_dict()),
-        "plan_config": spec.config,
-        "sequence": spec.sequence,
-        "camera": camera_list(camera),
-        "camera_source": camera_source,
-        "max_frames": spec.max_frames,
+    _write_json_atomic(folder / OPTIONS, _config_for_run(options.to_dict()))
+    _write_json_atomic(folder / JOB, {
+        "sequence": spec.sequence, "configuration": spec.config_name, "config": spec.config,
+        "camera": camera_list(camera), "camera_source": camera_source,
+        "camera_argument": spec.camera, "max_frames": spec.max_frames,
     })
 
     resume = frames_path.is_file()

@@ -85,6 +85,7 @@ def _plan(args: argparse.Namespace):
 
 def batch_command(args: argparse.Namespace) -> int:
     from ..batch import runner, summary
+    from ..batch.job import finished
 
     plan = _plan(args)
     jobs = plan.jobs()
@@ -96,9 +97,10 @@ def batch_command(args: argparse.Namespace) -> int:
     runner.import_ray()  # before anything is written: without Ray the batch cannot start
     n_seq = len({j.sequence for j in jobs})
     n_cfg = len({j.config_name for j in jobs})
+    n_done = sum(1 for j in jobs if finished(j) is not None)
     where = plan.address or "a local Ray"
-    err.write(f"densevo: {len(jobs)} jobs ({n_seq} sequences x {n_cfg} configurations) on "
-              f"{where}\n")
+    err.write(f"densevo: {len(jobs)} jobs ({n_seq} sequences x {n_cfg} configurations), "
+              f"{n_done} finished before, {len(jobs) - n_done} to run on {where}\n")
     err.flush()
 
     from tqdm import tqdm
