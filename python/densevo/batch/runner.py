@@ -9,18 +9,21 @@ folder, so on a cluster both must be on storage that every node sees under the s
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, TextIO
 
 from ..errors import DensevoError
 from .job import JobResult, finished, run_job
 from .plan import JobSpec
 
-__all__ = ["BatchResult", "RayMissingError", "import_ray", "run_jobs"]
+__all__ = ["BatchResult", "RayMissingError", "connect", "import_ray", "run_jobs"]
 
 #: Object store of a local Ray: results are a few kilobytes each, so the minimum Ray accepts is
 #: ample (its default is 30 % of the memory).
@@ -28,6 +31,9 @@ LOCAL_OBJECT_STORE_BYTES = 80 * 1024 * 1024
 #: A task lost with its worker process (killed, crashed) is tried once more; it then resumes from
 #: what the first attempt wrote.
 TASK_RETRIES = 1
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 class RayMissingError(DensevoError):
@@ -60,12 +66,37 @@ class BatchResult:
 
 
 def _first_line(exc: BaseException) -> str:
-    """Ray's task errors carry the remote traceback after their first line."""
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
+    """One line for an error of Ray itself (a task's own errors are results, not exceptions):
+    the remote exception when there is one, without the traceback and terminal colours."""
+    cause = getattr(exc, "cause", None)
+    if isinstance(cause, BaseException):
+        exc = cause
+    lines = [_ANSI.sub("", line).strip() for line in str(exc).splitlines()]
+    lines = [line for line in lines if line]
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
-def _connect(ray: Any, address: str, num_cpus: Optional[int]) -> bool:
+@contextlib.contextmanager
+def _local_worker_path():
+    """The workers of a local Ray are started with this process's environment: while Ray
+    starts, ``PYTHONPATH`` leads them to this very densevo (also when it was found through a
+    relative ``PYTHONPATH`` or the current folder, which the workers do not share)."""
+    import densevo
+
+    before = os.environ.get("PYTHONPATH")
+    parent = str(Path(densevo.__file__).resolve().parents[1])
+    entries = [parent] + [os.path.abspath(p) for p in (before or "").split(os.pathsep) if p]
+    os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(entries))
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = before
+
+
+def connect(ray: Any, address: str, num_cpus: Optional[int]) -> bool:
     """Start a local Ray (empty ``address``) or connect to a cluster. Returns whether this call
     started or connected Ray (and so must shut it down); an already initialised Ray is used
     as it is."""
@@ -76,8 +107,9 @@ def _connect(ray: Any, address: str, num_cpus: Optional[int]) -> bool:
         ray.init(address=address, **quiet)
     else:
         # "local": a new instance even when RAY_ADDRESS names a cluster.
-        ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1,
-                 object_store_memory=LOCAL_OBJECT_STORE_BYTES, **quiet)
+        with _local_worker_path():
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1,
+                     object_store_memory=LOCAL_OBJECT_STORE_BYTES, **quiet)
     return True
 
 
@@ -134,7 +166,7 @@ def run_jobs(
         if todo:
             ray = import_ray()
             t_ray = time.perf_counter()
-            started = _connect(ray, address, num_cpus)
+            started = connect(ray, address, num_cpus)
             ray_seconds = time.perf_counter() - t_ray
             try:
                 _check_resources(ray, [jobs[i] for i in todo])

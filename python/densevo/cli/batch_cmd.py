@@ -20,6 +20,10 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "batch",
@@ -32,7 +36,7 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
             "skipped when the batch runs again. Writes summary.csv, summary.md and ate.png."
         ),
     )
-    p.add_argument("inputs", nargs="+", metavar="PLAN.toml | SEQUENCE",
+    p.add_argument("inputs", nargs="+", type=Path, metavar="PLAN.toml | SEQUENCE",
                    help="a plan file, or sequence folders (globs are expanded by the shell)")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                    help="a grid axis (repeatable): option name and values, e.g. weight=huber,"
@@ -99,8 +103,9 @@ def batch_command(args: argparse.Namespace) -> int:
     n_cfg = len({j.config_name for j in jobs})
     n_done = sum(1 for j in jobs if finished(j) is not None)
     where = plan.address or "a local Ray"
-    err.write(f"densevo: {len(jobs)} jobs ({n_seq} sequences x {n_cfg} configurations), "
-              f"{n_done} finished before, {len(jobs) - n_done} to run on {where}\n")
+    err.write(f"densevo: {_count(len(jobs), 'job')} ({_count(n_seq, 'sequence')} x "
+              f"{_count(n_cfg, 'configuration')}), {n_done} finished before, "
+              f"{len(jobs) - n_done} to run on {where}\n")
     err.flush()
 
     from tqdm import tqdm
