@@ -123,7 +123,9 @@ def batch_command(args: argparse.Namespace) -> int:
     for r in result.results:
         counts[r.status] = counts.get(r.status, 0) + 1
     parts = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    err.write(f"densevo: {len(result.results)} jobs in {result.seconds:.1f} s ({parts})\n")
+    ray_note = f"Ray start {result.ray_seconds:.1f} s; " if result.ray_seconds else ""
+    err.write(f"densevo: {_count(len(result.results), 'job')} in {result.seconds:.1f} s "
+              f"({ray_note}{parts})\n")
     out = sys.stdout
     for f in files:
         out.write(f"{'plot' if f.suffix == '.png' else 'summary'}: {f}\n")
