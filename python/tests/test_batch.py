@@ -151,6 +151,11 @@ def test_job_equals_densevo_run_and_is_skipped_when_finished(sequences, tmp_path
     changed = Plan(sequences=[str(sequences / "seq_a")], output=tmp_path / "out",
                    grid=[("weight", ["huber"])], max_frames=5).jobs()[0]
     assert changed.folder == spec.folder and batch_job.finished(changed) is None
+    # ... and running it starts over (a finished job is never continued with other settings).
+    result = batch_job.JobResult(**batch_job.run_job(changed))
+    assert result.status == "ok" and result.metrics["frames"] == 5
+    assert (folder / "trajectory.txt").read_bytes() == serial_run(
+        sequences / "seq_a", tmp_path / "serial5.txt", {"weight": "huber"}, "--max-frames", 5)
 
 
 def test_interrupted_job_is_resumed_exactly(sequences, tmp_path):

@@ -19,7 +19,8 @@ Folder of a job::
 
 A job with a trajectory and frames file but no ``done.json`` was interrupted; running it again
 continues it with ``densevo run --resume``'s machinery, or starts it over when that refuses
-(other settings, damaged files). A job never raises: every failure is a :class:`JobResult` with
+(other settings, damaged files). A finished job whose ``done.json`` was written with other
+settings (the plan changed) starts over. A job never raises: every failure is a :class:`JobResult` with
 status ``failed`` and a one-line error.
 """
 
@@ -127,7 +128,16 @@ def _config_for_run(options_dict: Dict[str, Any]) -> Dict[str, Any]:
     return config
 
 
-def _track(spec: JobSpec, folder: Path) -> JobResult:
+def _rows(frames_path: Path) -> int:
+    """Rows of a frames file (0 when it cannot be read: the resume then reports why)."""
+    try:
+        with open(frames_path, encoding="utf-8") as f:
+            return max(0, sum(1 for line in f if line.strip()) - 2)
+    except (OSError, UnicodeDecodeError):
+        return 0
+
+
+def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
     options = build_options(spec.config, source=f"configuration {spec.config_name}")
     sequence = dio.load_sequence(spec.sequence)
     rgb = dio.read_rgb(sequence.rgb_paths[0])
@@ -145,7 +155,11 @@ def _track(spec: JobSpec, folder: Path) -> JobResult:
         "camera_argument": spec.camera, "max_frames": spec.max_frames,
     })
 
-    resume = frames_path.is_file()
+    resume = may_resume and frames_path.is_file()
+    if resume and spec.max_frames is not None and _rows(frames_path) > spec.max_frames:
+        print(f"densevo: {frames_path} holds more than {spec.max_frames} frames; starting over",
+              file=sys.stderr)
+        resume = False
     outcome = None
     if resume:
         try:
@@ -182,6 +196,9 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
     folder = Path(spec.folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
+        # A job finished with other settings (changed plan) starts over; only an interrupted
+        # one (files without done.json) is resumed.
+        may_resume = not (folder / DONE).exists()
         (folder / DONE).unlink(missing_ok=True)
         log = open(folder / LOG, "a", encoding="utf-8")
     except OSError as exc:
@@ -189,7 +206,7 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
         return result.to_dict()
     with log, contextlib.redirect_stderr(log):
         try:
-            result = _track(spec, folder)
+            result = _track(spec, folder, may_resume)
         except Exception as exc:  # noqa: BLE001 - isolated: reported, the other jobs go on
             result = _result(spec, "failed", error=one_line(exc))
             if not isinstance(exc, (DensevoError, ValueError, OSError)):

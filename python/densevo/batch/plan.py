@@ -198,6 +198,7 @@ class Plan:
         A pattern that matches no folder adds a note to :attr:`warnings`."""
         out: List[Path] = []
         seen = set()
+        self.warnings = []
         for text in self.sequences:
             path = self._path(text)
             if _GLOB_CHARS.search(text):
