@@ -23,16 +23,23 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import resource
 import shutil
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = {"weight=huber": 'weight = "huber"\n', "weight=student_t": 'weight = "student_t"\n'}
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _env() -> dict:
@@ -78,10 +85,12 @@ def _ping_pong(src: Path, dst: Path, frames: int) -> Path:
     return dst
 
 
-def _serial(sequences: List[Path], work: Path, max_frames: Optional[int]) -> float:
+def _serial(sequences: List[Path], work: Path, max_frames: Optional[int]) -> Tuple[float, float]:
+    """Wall time of the loop and the CPU time (user + system) of its processes."""
     out = work / "serial"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir()
+    cpu0 = _children_cpu()
     t0 = time.perf_counter()
     for seq in sequences:
         for name in CONFIGS:
@@ -92,10 +101,12 @@ def _serial(sequences: List[Path], work: Path, max_frames: Optional[int]) -> flo
                 cmd += ["--max-frames", str(max_frames)]
             subprocess.run(cmd, check=True, env=_env(), stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    return seconds, _children_cpu() - cpu0
 
 
-def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> float:
+def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> Tuple[float, float]:
+    """Wall time of the batch command and the Ray start-up time it reports."""
     out = work / "batch"
     shutil.rmtree(out, ignore_errors=True)
     plan = work / "plan.toml"
@@ -113,9 +124,12 @@ def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> floa
     if proc.returncode != 0:
         raise SystemExit(f"densevo batch failed:\n{proc.stderr}")
     last = [line for line in proc.stderr.splitlines() if " jobs in " in line]
+    ray_start = 0.0
     if last:
         print(f"    {last[-1]}")
-    return seconds
+        match = re.search(r"Ray start ([0-9.]+) s", last[-1])
+        ray_start = float(match.group(1)) if match else 0.0
+    return seconds, ray_start
 
 
 def _identical(sequences: List[Path], work: Path) -> bool:
@@ -159,13 +173,19 @@ def main() -> int:
     for r in range(args.repeats):
         steps = [("serial", _serial, serial), ("batch", _batch, batch)]
         for label, fn, times in (steps if r % 2 == 0 else steps[::-1]):
-            t = fn(sequences, work, args.max_frames)
-            times.append(t)
-            print(f"  round {r + 1} {label}: {t:.1f} s")
-    s, b = statistics.median(serial), statistics.median(batch)
+            t, extra = fn(sequences, work, args.max_frames)
+            times.append((t, extra))
+            note = f"CPU {extra:.1f} s" if label == "serial" else f"Ray start {extra:.1f} s"
+            print(f"  round {r + 1} {label}: {t:.1f} s ({note})")
+    s = statistics.median(t for t, _ in serial)
+    b = statistics.median(t for t, _ in batch)
+    ray_start = statistics.median(x for _, x in batch)
+    cpu = statistics.median(x for _, x in serial)
     ratio = b / s
-    print(f"median serial loop {s:.1f} s, median batch {b:.1f} s, ratio {ratio:.3f} "
-          f"(target <= 0.65: {'met' if ratio <= 0.65 else 'NOT met'})")
+    print(f"median serial loop {s:.1f} s (CPU {cpu:.1f} s, {cpu / s:.2f} cores busy), median "
+          f"batch {b:.1f} s (Ray start {ray_start:.1f} s), ratio {ratio:.3f} "
+          f"(target <= 0.65: {'met' if ratio <= 0.65 else 'NOT met'}); without Ray's "
+          f"start-up {(b - ray_start) / s:.3f}")
     print(f"trajectories of batch and serial runs byte-identical: {_identical(sequences, work)}")
     print(f"load average after: {os.getloadavg()[0]:.2f}; benchmark took "
           f"{time.perf_counter() - t_start:.0f} s")
