@@ -106,6 +106,10 @@ def test_plan_errors_name_the_key(tmp_path):
     bad.write_text('sequences = []\n')
     with pytest.raises(ValueError, match="'sequences' must be a non-empty list"):
         read_plan(bad)
+    (tmp_path / "base.toml").write_text('[align]\nlevels = 3\n')
+    bad.write_text('sequences = "a"\nconfig = "base.toml"\n')
+    (job,) = read_plan(bad).jobs()
+    assert job.config == {"align": {"levels": 3}} and job.sequence == str(tmp_path / "a")
     assert parse_grid_arg("levels=3,4") == ("levels", [3, 4])
     assert parse_grid_arg("weight=huber,cauchy") == ("weight", ["huber", "cauchy"])
     with pytest.raises(ValueError, match="KEY=V1,V2"):
@@ -147,6 +151,14 @@ def test_job_equals_densevo_run_and_is_skipped_when_finished(sequences, tmp_path
 
     cached = batch_job.finished(spec)
     assert cached is not None and cached.status == "cached" and cached.metrics == metrics
+    # A batch of finished jobs only reads their results: it needs no Ray.
+    pytest.importorskip("tqdm", reason="the progress bar of densevo batch (the batch extra)")
+    from densevo.batch.runner import run_jobs
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(sys.modules, "ray", None)
+        batch = run_jobs([spec])
+    assert [(r.status, r.metrics) for r in batch.results] == [("cached", metrics)]
     # Other settings under the same name: not the same job, so it is not skipped.
     changed = Plan(sequences=[str(sequences / "seq_a")], output=tmp_path / "out",
                    grid=[("weight", ["huber"])], max_frames=5).jobs()[0]
