@@ -20,8 +20,8 @@ Folder of a job::
 A job with a trajectory and frames file but no ``done.json`` was interrupted; running it again
 continues it with ``densevo run --resume``'s machinery, or starts it over when that refuses
 (other settings, damaged files). A finished job whose ``done.json`` was written with other
-settings (the plan changed) starts over. A job never raises: every failure is a :class:`JobResult` with
-status ``failed`` and a one-line error.
+settings (the plan changed) starts over. A job never raises: every failure is a
+:class:`JobResult` with status ``failed`` and a one-line error.
 """
 
 from __future__ import annotations
