@@ -148,7 +148,7 @@ def main() -> int:
     p.add_argument("--sequences", type=Path, nargs=2, default=None,
                    help="two TUM-layout folders instead of the synthetic ones")
     p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--frames", type=int, default=600, help="frames of each synthetic sequence")
+    p.add_argument("--frames", type=int, default=900, help="frames of each synthetic sequence")
     p.add_argument("--rendered", type=int, default=40, help="rendered frames it plays")
     p.add_argument("--size", default="320x240")
     p.add_argument("--repeats", type=int, default=1)

@@ -31,6 +31,8 @@ LOCAL_OBJECT_STORE_BYTES = 80 * 1024 * 1024
 #: A task lost with its worker process (killed, crashed) is tried once more; it then resumes from
 #: what the first attempt wrote.
 TASK_RETRIES = 1
+#: After Ctrl-C, how long the running tasks get to stop cleanly before Ray is shut down.
+CANCEL_WAIT_SECONDS = 10.0
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -194,8 +196,11 @@ def run_jobs(
                             bar.update(1)
                             report(result)
                 except KeyboardInterrupt:
+                    # A cancelled task gets a SIGINT: its run stops after the current frame
+                    # and leaves files that the next batch resumes. Wait for that (a little).
                     for ref in pending:
                         ray.cancel(ref)
+                    ray.wait(list(pending), num_returns=len(pending), timeout=CANCEL_WAIT_SECONDS)
                     raise
             finally:
                 if started:
