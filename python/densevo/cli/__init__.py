@@ -1,4 +1,5 @@
-"""The ``densevo`` command line: ``run``, ``eval``, ``synth``, ``demo``, ``dump-config`` and ``fuse``.
+"""The ``densevo`` command line: ``run``, ``batch``, ``eval``, ``synth``, ``demo``, ``dump-config``
+and ``fuse``.
 
 Parsing and printing only; the work is done by :mod:`densevo.options`, :mod:`densevo.runner`
 (with :mod:`densevo.odometry`), :mod:`densevo.io`, :mod:`densevo.eval`, :mod:`densevo.synth` and
@@ -29,7 +30,7 @@ def _one_line(exc: BaseException) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all commands."""
-    from . import demo, dump_config, eval_cmd, fuse_cmd, run, synth_cmd
+    from . import batch_cmd, demo, dump_config, eval_cmd, fuse_cmd, run, synth_cmd
 
     common = argparse.ArgumentParser(add_help=False)
     # SUPPRESS: a subcommand's default must not override a --debug given before it.
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     parents: List[argparse.ArgumentParser] = [common]
     run.add_parser(sub, parents)
+    batch_cmd.add_parser(sub, parents)
     eval_cmd.add_parser(sub, parents)
     synth_cmd.add_parser(sub, parents)
     demo.add_parser(sub, parents)
