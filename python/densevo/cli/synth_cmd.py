@@ -72,8 +72,9 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("out", type=Path, help="output folder (created; must be empty)")
     p.add_argument("--frames", type=_positive_int, default=300, help="frames at 30 Hz (300)")
-    p.add_argument("--motion", choices=("slow", "fast"), default="slow",
-                   help="slow: 0.25 m/s, 12.5 deg/s; fast: 1 m/s, 40 deg/s")
+    p.add_argument("--motion", choices=("slow", "fast", "loop"), default="slow",
+                   help="slow: 0.25 m/s, 12.5 deg/s; fast: 1 m/s, 40 deg/s; loop: a closed "
+                        "path back to the first pose at the last frame")
     p.add_argument("--dynamic", action="store_true", help="add an independently moving box")
     p.add_argument("--brightness", action="store_true",
                    help="ramp the global exposure over the sequence")

@@ -336,3 +336,64 @@ def min_clearance(scene, trajectory: Trajectory, times, include_moving: bool = T
     if scene.moving_label is None or not include_moving:  # static surfaces: one batched query
         return float(np.min(scene.signed_distance(positions, include_moving=False)))
     return float(min(scene.signed_distance(p[None], time=t)[0] for p, t in zip(positions, times)))
+
+
+class LoopTrajectory:
+    """A closed camera path that returns to its start and sees the same views again.
+
+    Over one period ``D`` (seconds) the camera circles once around a vertical axis at the room's
+    centre (radius ``radius``, with a small vertical wave) while its heading swings out by
+    ``yaw_amplitude`` and back, its pitch and roll sway a little; every part is periodic in
+    ``s = 2 pi t / D``, so ``pose(D) == pose(0)``. A sequence of ``n`` frames at 30 Hz uses
+    ``D = (n - 1) / 30``: its last frame is taken from the pose of its first, which is what a
+    loop closure has to recognise. The seed sets the initial heading.
+    """
+
+    kind = "loop"
+
+    def __init__(self, duration: float, seed: int = 0, radius: float = 0.3,
+                 yaw_amplitude: float = 0.5):
+        if not (np.isfinite(duration) and duration > 0):
+            raise InputError(f"loop duration must be a positive number of seconds, got {duration!r}")
+        if int(seed) != seed or seed < 0:
+            raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+        self.duration = float(duration)
+        self.seed = int(seed)
+        self.radius = float(radius)
+        self.yaw_amplitude = float(yaw_amplitude)
+        rng = np.random.default_rng([self.seed, 78])
+        self._yaw0 = float(rng.uniform(-np.pi, np.pi))
+        self._centre = np.array(CAMERA_BOX_CENTRE)
+
+    def _angles(self, s: float) -> tuple[float, float, float]:
+        return (self._yaw0 + self.yaw_amplitude * np.sin(s), -0.3 + 0.08 * np.sin(2.0 * s),
+                0.05 * np.sin(s))
+
+    def pose(self, t: float) -> np.ndarray:
+        """``T_world_cam`` at time ``t`` (seconds); periodic with period :attr:`duration`."""
+        s = 2.0 * np.pi * float(t) / self.duration
+        position = self._centre + np.array(
+            [self.radius * (np.cos(s) - 1.0), self.radius * np.sin(s), 0.1 * np.sin(2.0 * s)]
+        )
+        yaw, pitch, roll = self._angles(s)
+        return look_pose(position, yaw, pitch, roll)
+
+    def poses(self, times) -> np.ndarray:
+        return np.stack([self.pose(t) for t in np.asarray(times, dtype=np.float64).ravel()])
+
+    def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        c, r = self._centre, self.radius
+        return c + np.array([-2.0 * r, -r, -0.1]), c + np.array([0.0, r, 0.1])
+
+    def speed_stats(self, times) -> dict:
+        """Mean / max linear (m/s) and angular (deg/s) speed at ``times`` (central differences
+        over 1 ms)."""
+        times = np.asarray(times, dtype=np.float64).ravel()
+        h = 1e-3
+        lin, ang = [], []
+        for t in times:
+            a, b = self.pose(t - h), self.pose(t + h)
+            lin.append(np.linalg.norm(b[:3, 3] - a[:3, 3]) / (2 * h))
+            ang.append(np.degrees(np.linalg.norm(so3_log(a[:3, :3].T @ b[:3, :3]))) / (2 * h))
+        return {"mean_linear_speed": float(np.mean(lin)), "max_linear_speed": float(np.max(lin)),
+                "mean_angular_speed_deg": float(np.mean(ang)), "max_angular_speed_deg": float(np.max(ang))}

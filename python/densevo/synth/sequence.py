@@ -16,6 +16,7 @@ from densevo.errors import InputError
 from .camera import Camera
 from .motion import (
     FRAME_RATE,
+    LoopTrajectory,
     Trajectory,
     frame_times,
     inverse,
@@ -202,7 +203,8 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     ``dynamic``. Stamps start at 1000.0 and advance at 30 Hz; depth stamps equal
     colour stamps.
 
-    ``motion``: "slow" (0.25 m/s, 12.5 deg/s) or "fast" (1 m/s, 40 deg/s).
+    ``motion``: "slow" (0.25 m/s, 12.5 deg/s), "fast" (1 m/s, 40 deg/s), or "loop" (a closed
+    path that returns to the first pose at the last frame, see :class:`LoopTrajectory`).
     ``dynamic``: a textured box moves independently ~2.5 m in front of the
     camera, covering about 20 % of the image. ``brightness_change``: a global
     gain ramping 1.0 -> 1.3 and offset 0 -> -0.03 over the sequence, applied
@@ -213,8 +215,8 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     seed = _check_int("seed", seed, 0)
     width = _check_int("width", width, 8)
     height = _check_int("height", height, 8)
-    if motion not in ("slow", "fast"):
-        raise InputError(f"motion must be 'slow' or 'fast', got {motion!r}")
+    if motion not in ("slow", "fast", "loop"):
+        raise InputError(f"motion must be 'slow', 'fast' or 'loop', got {motion!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"out_dir {str(out)!r} exists and is not a directory")
@@ -224,7 +226,11 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     (out / "depth").mkdir(parents=True, exist_ok=True)
 
     camera = Camera.default(width, height)
-    trajectory = Trajectory(motion, seed)
+    if motion == "loop":
+        # Closed path: the last frame is taken from the pose of the first.
+        trajectory = LoopTrajectory(max(frames - 1, 1) / FRAME_RATE, seed)
+    else:
+        trajectory = Trajectory(motion, seed)
     times = frame_times(frames)
     scene = Scene.default(seed)
     if dynamic:

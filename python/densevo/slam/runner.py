@@ -1,0 +1,143 @@
+"""Running :class:`densevo.Slam` over a TUM RGB-D sequence."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Callable, List, Optional, Tuple, Union
+
+import numpy as np
+
+from .._core import PinholeCamera, RgbdFrame
+from ..errors import InputError
+from ..io import CameraSpec, Trajectory, TumSequence
+from ..odometry import FrameResult
+from .system import Slam, SlamOptions
+
+__all__ = ["SlamRun", "run_slam"]
+
+
+@dataclass
+class SlamRun:
+    """Outcome of :func:`run_slam`.
+
+    Attributes:
+        slam: the :class:`Slam` (its graph, keyframes and back-end statistics).
+        results: every tracked frame with its optimised pose (after :meth:`Slam.optimize`).
+        tracked: frames tracked; skipped: ``(index, message)`` of unreadable frames.
+        total: frames in the range; next_index: first frame index not processed.
+        interrupted: stopped early by ``should_stop`` (the graph is still optimised).
+        seconds: wall time of the frame loop; optimize_seconds: of the final optimisation.
+    """
+
+    slam: Slam
+    results: List[FrameResult]
+    tracked: int
+    skipped: List[Tuple[int, str]]
+    total: int
+    next_index: int
+    interrupted: bool
+    seconds: float
+    optimize_seconds: float
+
+    @property
+    def failures(self) -> int:
+        return sum(1 for r in self.results if not r.ok)
+
+    @property
+    def median_ms(self) -> float:
+        """Median tracking time (ms) per aligned frame."""
+        ms = [r.ms for r in self.results if r.status not in ("first", "no_depth")]
+        return float(np.median(ms)) if ms else float("nan")
+
+    @property
+    def fps(self) -> float:
+        return self.tracked / self.seconds if self.seconds > 0 else float("nan")
+
+    @property
+    def trajectory(self) -> Trajectory:
+        if not self.results:
+            return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
+        return Trajectory(np.array([r.timestamp for r in self.results]),
+                          np.stack([r.T_world_cam for r in self.results]))
+
+
+def _load(sequence: TumSequence, slam: Slam, index: int) -> RgbdFrame:
+    rgb, depth = sequence.read_frame(index)
+    try:
+        return slam.make_frame(rgb, depth)
+    except ValueError as exc:
+        raise InputError(f"frame {index} ({sequence.rgb_paths[index]}): {exc}") from None
+
+
+def run_slam(
+    sequence: TumSequence,
+    options: Optional[SlamOptions] = None,
+    max_frames: Optional[int] = None,
+    on_frame: Optional[Callable[[FrameResult], Any]] = None,
+    *,
+    camera: Union[PinholeCamera, CameraSpec, None] = None,
+    on_skip: Optional[Callable[[int, str], Any]] = None,
+    should_stop: Optional[Callable[[], bool]] = None,
+    prefetch: int = 2,
+) -> SlamRun:
+    """Track frames ``0 .. min(len(sequence), max_frames) - 1`` with :class:`Slam`, then run
+    the final optimisation (also when ``should_stop`` ended the loop early, so that what was
+    tracked is optimised). Frames that cannot be read are skipped (``on_skip``), except the
+    first, which raises :class:`InputError`. Images are decoded one thread ahead."""
+    if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
+        raise InputError(f"max_frames must be a positive integer, got {max_frames!r}")
+    total = len(sequence) if max_frames is None else min(len(sequence), int(max_frames))
+    slam = Slam(sequence.camera if camera is None else camera, options)
+    skipped: List[Tuple[int, str]] = []
+    tracked = 0
+    next_index = 0
+    interrupted = False
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="densevo-prefetch")
+    pending: deque = deque()
+    source = iter(range(total))
+
+    def submit_next() -> None:
+        index = next(source, None)
+        if index is not None:
+            pending.append((index, pool.submit(_load, sequence, slam, index)))
+
+    t0 = time.perf_counter()
+    try:
+        for _ in range(max(1, int(prefetch))):
+            submit_next()
+        while pending:
+            if should_stop is not None and should_stop():
+                interrupted = True
+                break
+            index, future = pending.popleft()
+            submit_next()
+            try:
+                frame = future.result()
+            except InputError as exc:
+                if slam.frames == 0:
+                    raise
+                skipped.append((index, str(exc)))
+                if on_skip is not None:
+                    on_skip(index, str(exc))
+                next_index = index + 1
+                continue
+            result = slam.track_frame(frame, float(sequence.timestamps[index]), index)
+            tracked += 1
+            next_index = index + 1
+            if on_frame is not None:
+                on_frame(result)
+        seconds = time.perf_counter() - t0
+    except BaseException:
+        slam.close()
+        raise
+    finally:
+        for _, future in pending:
+            future.cancel()
+        pool.shutdown(wait=True)
+    t1 = time.perf_counter()
+    slam.optimize(final=not interrupted)
+    return SlamRun(slam, slam.results(), tracked, skipped, total, next_index, interrupted,
+                   seconds, time.perf_counter() - t1)
