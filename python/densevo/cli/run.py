@@ -443,8 +443,9 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                         "(default: camera.txt in the folder, else the folder name's preset)")
     p.add_argument("--depth-scale", type=_positive_float, default=None,
                    help="depth PNG units per metre (default 5000)")
-    p.add_argument("--mode", choices=("frame", "keyframe"), default=None,
-                   help="align with the previous frame or with a keyframe")
+    p.add_argument("--mode", choices=("frame", "keyframe", "slam"), default=None,
+                   help="align with the previous frame or with a keyframe, or run dense SLAM "
+                        "(keyframe graph, loop closures, optimised trajectory)")
     p.add_argument("--max-frames", type=_positive_int, default=None,
                    help="track only the first N frames")
     p.add_argument("--config", type=Path, default=None,
@@ -457,6 +458,11 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                    help="threads of each alignment")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its trajectory and frames file")
+    # --- slam (densevo.cli.slam_cmd) ---
+    p.add_argument("--graph", type=Path, default=None,
+                   help="--mode slam: keyframe graph file, g2o format "
+                        "(default: <trajectory>.g2o)")
+    # --- end slam ---
     p.set_defaults(func=run_command)
 
 
@@ -465,9 +471,16 @@ def run_command(args: argparse.Namespace) -> int:
         # Checked first: finding out after tracking the whole sequence would waste the run.
         raise InputError(f"cannot write plot {args.plot}: folder {args.plot.parent} does not exist")
     config = read_config(args.config) if args.config is not None else None
+    # --- slam: its options are the [slam] table of the config; tracking is in keyframe mode ---
+    slam_mode = args.mode == "slam"
+    slam_config = dict(config).pop("slam", None) if slam_mode and config else None
+    if slam_mode and config:
+        config = {k: v for k, v in config.items() if k != "slam"}
+    # --- end slam ---
     options = build_options(
         config, source=f"config {args.config}" if args.config else "options",
-        overrides={"mode": args.mode, "depth_scale": args.depth_scale, "threads": args.threads},
+        overrides={"mode": "keyframe" if slam_mode else args.mode,
+                   "depth_scale": args.depth_scale, "threads": args.threads},
     )
     sequence = dio.load_sequence(args.sequence)
     camera, camera_source, warning = resolve_camera(
@@ -478,6 +491,13 @@ def run_command(args: argparse.Namespace) -> int:
     traj_path = args.output if args.output is not None else (
         Path.cwd() / f"{sequence.root.name}.densevo.txt"
     )
+    # --- slam ---
+    if slam_mode:
+        from .slam_cmd import run_slam_command
+
+        return run_slam_command(args, sequence, camera, camera_source, options, slam_config,
+                                traj_path, run_settings(sequence, camera, options))
+    # --- end slam ---
     outcome = track_and_report(
         sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
         resume=args.resume, plot=args.plot, quiet=args.json,
