@@ -190,10 +190,10 @@ class PoseGraph:
                 kf = self._keyframes[k]
                 if k in poses:
                     old = kf.T_world_kf
-                    kf.T_world_kf = np.array(poses[k], dtype=np.float64)
+                    kf.T_world_kf = orthonormalized(np.array(poses[k], dtype=np.float64))
                     correction = kf.T_world_kf @ _inverse(old)
                 else:
-                    kf.T_world_kf = correction @ kf.T_world_kf
+                    kf.T_world_kf = orthonormalized(correction @ kf.T_world_kf)
 
     def same_as(self, other: "PoseGraph", atol: float = 1e-9, rtol: float = 1e-9) -> bool:
         """Whether both graphs hold the same keyframes (id, index, timestamp, pose) and edges
@@ -232,9 +232,24 @@ def _inverse(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def orthonormalized(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation block projected onto SO(3) (nearest rotation, by SVD): products
+    of many poses, and a solver's internal representation, drift from orthonormality by
+    rounding, which :func:`densevo.align` rejects in an initial guess."""
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] = -U[:, -1]
+        R = U @ Vt
+    out = np.array(T, dtype=np.float64)
+    out[:3, :3] = R
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def relative(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:
     """``T_b_a = inv(T_world_b) @ T_world_a``."""
-    return _inverse(T_world_b) @ T_world_a
+    return orthonormalized(_inverse(T_world_b) @ T_world_a)
 
 
 def distance_angle(T: np.ndarray) -> Tuple[float, float]:

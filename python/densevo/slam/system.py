@@ -32,7 +32,7 @@ from .._core import PinholeCamera, RgbdFrame
 from ..errors import InputError
 from ..io import CameraSpec, Trajectory
 from ..odometry import FrameResult, Odometry, OdometryOptions, differential_entropy
-from .graph import Edge, PoseGraph, relative
+from .graph import Edge, PoseGraph, orthonormalized, relative
 from .loops import loop_candidates, verify_loop
 from .optimizer import KERNELS, optimize_poses, require_gtsam
 
@@ -265,7 +265,7 @@ class Slam:
             T_world = r.T_world_cam
         else:
             ref_kf = self._kf_of_index[r.reference_index]
-            T_world = self.graph.pose(ref_kf) @ _inverse(r.T_cur_ref)
+            T_world = orthonormalized(self.graph.pose(ref_kf) @ _inverse(r.T_cur_ref))
             if r.ok and ref_kf not in self._entropy:
                 h = differential_entropy(r.covariance)
                 if math.isfinite(h):
