@@ -383,7 +383,7 @@ def _registry() -> Dict[str, Callable[[], PairMethod]]:
 
 
 #: Sequence-level methods (the densevo odometry pipeline); see :func:`odometry_methods`.
-ODOMETRY_METHODS = ("densevo_odometry_frame", "densevo_odometry_keyframe")
+ODOMETRY_METHODS = ("densevo_odometry_frame", "densevo_odometry_keyframe", "densevo_slam")
 
 #: Family and required module of every method name, without importing anything.
 METHOD_INFO: Dict[str, Tuple[str, str]] = {
@@ -391,6 +391,7 @@ METHOD_INFO: Dict[str, Tuple[str, str]] = {
     "densevo_geo_l0": ("densevo", "densevo"), "densevo_geo_l1": ("densevo", "densevo"),
     "densevo_odometry_frame": ("densevo", "densevo"),
     "densevo_odometry_keyframe": ("densevo", "densevo"),
+    "densevo_slam": ("densevo", "gtsam"),
     "opencv_rgb": ("OpenCV", "cv2"), "opencv_rgbd": ("OpenCV", "cv2"),
     "opencv_icp": ("OpenCV", "cv2"),
     "o3d_legacy_color": ("Open3D legacy", "open3d"), "o3d_legacy_hybrid": ("Open3D legacy", "open3d"),
@@ -488,12 +489,59 @@ class DensevoOdometry:
         return DensevoAlign.versions()
 
 
+class DensevoSlam(DensevoOdometry):
+    """``densevo.slam.Slam`` with default :class:`SlamOptions` (the ``--mode slam`` of
+    ``densevo run``). ``track`` returns the live estimate, with the back end optimising in its
+    thread; ``finish()`` runs the final optimisation and returns the optimised poses of all
+    frames (which are the ones evaluated), with the back end's statistics."""
+
+    def prepare(self, rgb, depth, camera, depth_scale):
+        if self._odo is None:
+            import densevo
+            from densevo.odometry import OdometryOptions
+            from densevo.slam import Slam, SlamOptions
+
+            pinhole = densevo.PinholeCamera(
+                camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height,
+                distortion=None if camera.distortion is None else list(camera.distortion))
+            odometry = OdometryOptions(mode="keyframe",
+                                       align=densevo.AlignOptions(threads=self._threads),
+                                       depth_scale=float(depth_scale))
+            self._odo = Slam(pinhole, SlamOptions(odometry=odometry))
+            self._levels = odometry.align.levels
+        frame = self._odo.make_frame(rgb, depth)
+        frame.intensity(min(self._levels, frame.max_levels) - 1)
+        return frame
+
+    def finish(self) -> Tuple[List[Pose], Dict[str, float]]:
+        slam = self._odo
+        slam.optimize()
+        s = slam.stats
+        info = {"keyframes": len(slam.graph), "loop_edges": s.loops,
+                "loop_checks": s.loop_checks, "backend_lag_max": s.lag_max,
+                "backend_lag_mean": s.lag_mean, "backend_seconds": s.seconds}
+        return [r.T_world_cam for r in slam.results()], info
+
+    @staticmethod
+    def versions() -> Dict[str, str]:
+        out = DensevoAlign.versions()
+        try:
+            import gtsam
+
+            out["gtsam"] = getattr(gtsam, "__version__", "installed")
+        except ImportError:
+            pass
+        return out
+
+
 def create_odometry(name: str) -> DensevoOdometry:
     """Instantiate one of :data:`ODOMETRY_METHODS`."""
     if name == "densevo_odometry_frame":
         return DensevoOdometry(name, "densevo Odometry, frame mode", "frame")
     if name == "densevo_odometry_keyframe":
         return DensevoOdometry(name, "densevo Odometry, keyframe mode", "keyframe")
+    if name == "densevo_slam":
+        return DensevoSlam(name, "densevo Slam (--mode slam)", "slam")
     raise KeyError(f"{name!r} is not an odometry method; choose from {ODOMETRY_METHODS}")
 
 
@@ -509,6 +557,7 @@ _LABELS = {
     "densevo_geo_l1": "densevo photo+geometric, level 1",
     "densevo_odometry_frame": "densevo Odometry, frame mode",
     "densevo_odometry_keyframe": "densevo Odometry, keyframe mode",
+    "densevo_slam": "densevo Slam (--mode slam)",
     "opencv_rgb": "OpenCV RGB",
     "opencv_rgbd": "OpenCV RGB_DEPTH",
     "opencv_icp": "OpenCV DEPTH (ICP)",

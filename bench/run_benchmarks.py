@@ -215,6 +215,9 @@ def run_worker(spec_path: str) -> int:
             stamps.append(float(seq.timestamps[i]))
             poses.append(np.asarray(T_world, dtype=np.float64).ravel().tolist())
             prev = frame
+        if hasattr(method, "finish"):  # densevo_slam: the evaluated poses are the optimised ones
+            final, result["backend"] = method.finish()
+            poses = [np.asarray(T, dtype=np.float64).ravel().tolist() for T in final]
         result.update({
             "status": "ok", "frames": n, "wall_seconds": clock() - t_start,
             "stamps": stamps, "poses": poses, "prep_ms": prep_ms, "align_ms": align_ms,
