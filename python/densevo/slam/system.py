@@ -68,6 +68,13 @@ class SlamOptions:
             much smaller than the actual error of an alignment (by a similar factor for all
             edges): the scale leaves plain least squares unchanged but puts the robust
             kernel's width in realistic units.
+        failed_sd_translation, failed_sd_rotation_deg: the edge to a keyframe made from a
+            failed frame holds the tracker's constant-velocity prediction; it gets these
+            standard deviations (m, degrees per axis) instead of "nothing known", so that the
+            graph stays connected and a stretch without loop closures keeps its place.
+        loop_geometric_weight: ``AlignOptions.geometric_weight`` of the loop-closure
+            alignments (the depth term helps over the wider baselines of loops; these run in
+            the back end, off the tracking path).
         final_loop_search: :meth:`Slam.optimize` searches loop closures once more for every
             keyframe from the optimised poses before the final optimisation.
         background: run the back end in a thread while tracking goes on (else it runs at each
@@ -84,7 +91,10 @@ class SlamOptions:
     loop_min_entropy_ratio: float = 0.9
     loop_kernel: str = "cauchy"
     loop_kernel_width: float = 1.0
-    covariance_scale: float = 1.0
+    covariance_scale: float = 400.0
+    failed_sd_translation: float = 0.02
+    failed_sd_rotation_deg: float = 2.0
+    loop_geometric_weight: float = 0.1
     final_loop_search: bool = True
     background: bool = True
     max_iterations: int = 100
@@ -104,7 +114,9 @@ class SlamOptions:
         for name, allow_zero in (("loop_max_distance", False), ("loop_max_angle_deg", False),
                                  ("loop_min_depth_agreement", True),
                                  ("loop_min_entropy_ratio", True), ("loop_kernel_width", False),
-                                 ("covariance_scale", False)):
+                                 ("covariance_scale", False), ("failed_sd_translation", False),
+                                 ("failed_sd_rotation_deg", False),
+                                 ("loop_geometric_weight", True)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
                 raise InputError(f"{name} must be a number, got {value!r}")
@@ -166,6 +178,7 @@ class BackendStats:
         lag: keyframes waiting for the back end (queued and in work), sampled each time a
             keyframe is added: its maximum and mean.
         seconds: time spent in the back end (loop checks and optimisations).
+        rejected: outcome counts of the loop checks by reason (``'accepted'`` included).
     """
 
     optimizations: int = 0
@@ -175,6 +188,7 @@ class BackendStats:
     lag_sum: int = 0
     lag_samples: int = 0
     seconds: float = 0.0
+    rejected: Dict[str, int] = field(default_factory=dict)
 
     @property
     def lag_mean(self) -> float:
@@ -201,6 +215,10 @@ class Slam:
         self._odometry = Odometry(camera, self._options.odometry, initial_pose=initial_pose)
         self._align = self._options.odometry.effective_align()
         self._align.prior_information = np.zeros((6, 6))
+        self._align.geometric_weight = float(self._options.loop_geometric_weight)
+        o = self._options
+        self._failed_covariance = np.diag([o.failed_sd_translation ** 2] * 3
+                                          + [math.radians(o.failed_sd_rotation_deg) ** 2] * 3)
         #: The keyframe graph (shared with the back end).
         self.graph = PoseGraph()
         self._results: List[FrameResult] = []
@@ -276,8 +294,9 @@ class Slam:
             kf = self.graph.add_keyframe(r.index, r.timestamp, T_world, T_odom_kf=r.T_world_cam)
             self._kf_of_index[r.index] = kf.id
             if r.status != "first":
+                C = _regular(r.covariance) if r.ok else self._failed_covariance
                 self.graph.add_edge(Edge(self._kf_of_index[r.reference_index], kf.id,
-                                         r.T_cur_ref, _regular(r.covariance), "odometry"))
+                                         r.T_cur_ref, C, "odometry"))
             if r.ok and r.status != "no_depth":
                 self._frames[kf.id] = frame
             self._submit(kf.id)
@@ -361,6 +380,7 @@ class Slam:
                 min_entropy_ratio=o.loop_min_entropy_ratio,
             )
             self.stats.loop_checks += 1
+            self.stats.rejected[check.reason] = self.stats.rejected.get(check.reason, 0) + 1
             if check.accepted:
                 self.graph.add_edge(Edge(cand, kid, check.T_cur_ref, _regular(check.covariance),
                                          "loop"))
