@@ -26,6 +26,7 @@ from ._core import (
 )
 from .errors import DensevoError, InputError
 from .odometry import FrameResult, Odometry, OdometryOptions, run_sequence
+from .slam import Slam, SlamOptions  # the solver (gtsam, extra 'slam') is imported on use
 
 __version__ = "0.1.0"
 
@@ -40,6 +41,8 @@ __all__ = [
     "OdometryOptions",
     "PinholeCamera",
     "RgbdFrame",
+    "Slam",
+    "SlamOptions",
     "align",
     "run_sequence",
     "se3_adjoint",
