@@ -297,7 +297,7 @@ class Slam:
                 C = _regular(r.covariance) if r.ok else self._failed_covariance
                 self.graph.add_edge(Edge(self._kf_of_index[r.reference_index], kf.id,
                                          r.T_cur_ref, C, "odometry"))
-            if r.ok and r.status != "no_depth":
+            if r.status != "no_depth":  # failed keyframes too: a loop edge anchors them
                 self._frames[kf.id] = frame
             self._submit(kf.id)
         return out
