@@ -3,8 +3,9 @@
 Search (Kerl, Sturm, Cremers, "Dense Visual SLAM for RGB-D Cameras", IROS 2013, Sec. IV-B:
 the metric search): the candidates of a keyframe are the earlier keyframes whose current pose
 estimate lies within a distance and an angle of its own, nearest first (distance and angle each
-measured against its limit). The keyframe just before is left out: the tracker's odometry edge
-links them already.
+measured against its limit). The keyframe just before is a candidate too: its loop alignment
+(with the depth term, see ``SlamOptions.loop_geometric_weight``) is a second, independent
+measurement beside the tracker's photometric odometry edge.
 
 Verification: the candidate (reference) is aligned with the keyframe (current), starting from
 the relative pose of the current estimate. The loop edge is kept only when
@@ -39,13 +40,13 @@ def loop_candidates(
     poses: Dict[int, np.ndarray], kid: int, max_distance: float, max_angle_deg: float,
     limit: int, exclude: Sequence[int] = (),
 ) -> List[int]:
-    """Ids of the earlier keyframes (id < ``kid`` - 1) within ``max_distance`` metres and
+    """Ids of the earlier keyframes (id < ``kid``) within ``max_distance`` metres and
     ``max_angle_deg`` degrees of keyframe ``kid``, nearest first, at most ``limit``."""
     T_world_cur = poses[kid]
     scored = []
     skip = set(exclude)
     for other, T_world_other in poses.items():
-        if other >= kid - 1 or other in skip:
+        if other >= kid or other in skip:
             continue
         d, a = distance_angle(relative(T_world_other, T_world_cur))
         if d <= max_distance and a <= max_angle_deg:

@@ -76,8 +76,10 @@ class OptimizeResult:
     iterations: int
 
 
-def _noise(gtsam, edge: Edge, covariance_scale: float, kernel: str, width: float):
-    C = to_gtsam_covariance(edge.covariance) * covariance_scale
+def _noise(gtsam, edge: Edge, covariance_scale: float, kernel: str, width: float,
+           loop_covariance_scale: float = 1.0):
+    scale = covariance_scale * (loop_covariance_scale if edge.kind == "loop" else 1.0)
+    C = to_gtsam_covariance(edge.covariance) * scale
     C = 0.5 * (C + C.T)
     base = gtsam.noiseModel.Gaussian.Covariance(C)
     if edge.kind != "loop" or kernel == "none":
@@ -99,13 +101,16 @@ def optimize_poses(
     edges: Iterable[Edge],
     *,
     covariance_scale: float = 1.0,
+    loop_covariance_scale: float = 1.0,
     kernel: str = "cauchy",
     kernel_width: float = 1.0,
     max_iterations: int = 100,
     fixed: Optional[int] = None,
 ) -> OptimizeResult:
     """Optimise the keyframe poses of a graph (Levenberg-Marquardt), the first keyframe (or
-    ``fixed``) held at its pose. Returns the optimised ``T_world_kf`` by keyframe id."""
+    ``fixed``) held at its pose. Edge covariances are multiplied by ``covariance_scale``, those
+    of loop edges by ``loop_covariance_scale`` as well. Returns the optimised ``T_world_kf`` by
+    keyframe id."""
     gtsam = require_gtsam()
     kfs = list(keyframes)
     if not kfs:
@@ -120,7 +125,7 @@ def optimize_poses(
     for e in edges:
         factors.add(gtsam.BetweenFactorPose3(
             e.cur, e.ref, gtsam.Pose3(e.T_cur_ref),
-            _noise(gtsam, e, covariance_scale, kernel, kernel_width),
+            _noise(gtsam, e, covariance_scale, kernel, kernel_width, loop_covariance_scale),
         ))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iterations))

@@ -68,6 +68,10 @@ class SlamOptions:
             much smaller than the actual error of an alignment (by a similar factor for all
             edges): the scale leaves plain least squares unchanged but puts the robust
             kernel's width in realistic units.
+        loop_covariance_scale: loop edges' covariances are multiplied by this too. Loop
+            alignments span wider baselines than the tracker's and their covariances are
+            further from their actual errors: on TUM fr1/rpy the median whitened residual of
+            loop edges after optimisation is 3.5 times that of odometry edges (12 in variance).
         failed_sd_translation, failed_sd_rotation_deg: the edge to a keyframe made from a
             failed frame holds the tracker's constant-velocity prediction; it gets these
             standard deviations (m, degrees per axis) instead of "nothing known", so that the
@@ -85,13 +89,14 @@ class SlamOptions:
     odometry: OdometryOptions = field(default_factory=_default_odometry)
     loop_max_distance: float = 0.4
     loop_max_angle_deg: float = 30.0
-    loop_max_candidates: int = 6
-    loop_max_edges: int = 4
+    loop_max_candidates: int = 8
+    loop_max_edges: int = 6
     loop_min_depth_agreement: float = 0.8
     loop_min_entropy_ratio: float = 0.9
     loop_kernel: str = "cauchy"
-    loop_kernel_width: float = 1.0
+    loop_kernel_width: float = 4.0
     covariance_scale: float = 400.0
+    loop_covariance_scale: float = 10.0
     failed_sd_translation: float = 0.02
     failed_sd_rotation_deg: float = 2.0
     loop_geometric_weight: float = 0.1
@@ -114,7 +119,8 @@ class SlamOptions:
         for name, allow_zero in (("loop_max_distance", False), ("loop_max_angle_deg", False),
                                  ("loop_min_depth_agreement", True),
                                  ("loop_min_entropy_ratio", True), ("loop_kernel_width", False),
-                                 ("covariance_scale", False), ("failed_sd_translation", False),
+                                 ("covariance_scale", False), ("loop_covariance_scale", False),
+                                 ("failed_sd_translation", False),
                                  ("failed_sd_rotation_deg", False),
                                  ("loop_geometric_weight", True)):
             value = getattr(self, name)
@@ -352,8 +358,9 @@ class Slam:
 
     def _work(self, ids: List[int]) -> None:
         t0 = time.perf_counter()
-        added = any(self._search_loops(kid) for kid in ids)
-        if added or ids:
+        for kid in ids:  # every one (any() over a generator would stop at the first loop)
+            self._search_loops(kid)
+        if ids:
             self._optimize_graph()
         self.stats.seconds += time.perf_counter() - t0
 
@@ -398,6 +405,7 @@ class Slam:
             return
         o = self._options
         result = optimize_poses(snap.keyframes, snap.edges, covariance_scale=o.covariance_scale,
+                                loop_covariance_scale=o.loop_covariance_scale,
                                 kernel=o.loop_kernel, kernel_width=o.loop_kernel_width,
                                 max_iterations=o.max_iterations)
         self.graph.set_poses(result.poses)
