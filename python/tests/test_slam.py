@@ -401,3 +401,18 @@ def test_cli_slam_without_gtsam_names_the_extra(loop_dir, tmp_path, capsys, monk
     monkeypatch.setattr(builtins, "__import__", no_gtsam)
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", tmp_path / "x.txt")
     assert_one_line_error(code, err, "pip install 'densevo[slam]'")
+
+
+FR1_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "tum_fr1_xyz_first37"
+
+
+def test_fr1_xyz_37_slam_no_worse_than_odometry():
+    if not FR1_DIR.is_dir():
+        pytest.skip(f"real TUM fr1/xyz chunk not available at {FR1_DIR}")
+    from densevo.odometry import run_sequence
+
+    seq = load_sequence(FR1_DIR)
+    odo = run_sequence(seq, OdometryOptions(mode="frame"))
+    run = run_slam(seq, SlamOptions())
+    run.slam.close()
+    assert _ate(seq, run.trajectory) <= _ate(seq, odo.trajectory)
