@@ -130,6 +130,11 @@ def run_slam(
             if on_frame is not None:
                 on_frame(result)
         seconds = time.perf_counter() - t0
+    except KeyboardInterrupt:
+        # A second signal (or Ctrl-C without a handler): stop here, but still optimise what
+        # was tracked so that the caller can write it.
+        interrupted = True
+        seconds = time.perf_counter() - t0
     except BaseException:
         slam.close()
         raise
