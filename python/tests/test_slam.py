@@ -47,6 +47,7 @@ def _random_graph(seed=0, n=6):
         g.add_edge(Edge(k - 1, k, _random_pose(rng, 0.1), _random_covariance(rng), "odometry"))
     g.add_edge(Edge(0, n - 1, _random_pose(rng, 0.1), _random_covariance(rng), "loop"))
     g.add_edge(Edge(1, n - 2, _random_pose(rng, 0.1), _random_covariance(rng), "loop"))
+    g.add_edge(Edge(2, 3, _random_pose(rng, 0.1), _random_covariance(rng), "prediction"))
     return g
 
 
@@ -63,7 +64,7 @@ def test_g2o_round_trip(tmp_path):
     assert [e.kind for e in back.edges] == [e.kind for e in g.edges]
     assert [k.index for k in back.keyframes] == [k.index for k in g.keyframes]
     text = path.read_text()
-    assert text.count("VERTEX_SE3:QUAT") == 6 and text.count("EDGE_SE3:QUAT") == 7
+    assert text.count("VERTEX_SE3:QUAT") == 6 and text.count("EDGE_SE3:QUAT") == 8
     assert "FIX 0" in text
     # Writing the read graph and reading it again gives the same graph once more.
     path2 = tmp_path / "again.g2o"

@@ -17,8 +17,8 @@ error is ``[v; w/2]`` to first order, so the information is ``D^-1 C^-1 D^-1`` w
 ``D = diag(1, 1, 1, 1/2, 1/2, 1/2)``: the rotation rows and columns are multiplied by 2.
 
 densevo's own metadata rides on comment lines, which g2o skips: ``# densevo keyframe INDEX
-TIMESTAMP`` before a vertex (the frame it was made from) and ``# densevo loop`` before an edge
-that is a loop closure. Numbers are written with 17 significant digits, so reading a file back
+TIMESTAMP`` before a vertex (the frame it was made from), and ``# densevo loop`` or ``# densevo
+prediction`` before an edge that is a loop closure or the prediction of a failed frame. Numbers are written with 17 significant digits, so reading a file back
 gives the same graph (:func:`read_g2o`).
 """
 
@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import quaternion_to_rotation, rotation_to_quaternion
-from .graph import Edge, PoseGraph
+from .graph import EDGE_KINDS, Edge, PoseGraph
 
 __all__ = ["read_g2o", "write_g2o", "format_g2o"]
 
@@ -63,8 +63,8 @@ def format_g2o(graph: PoseGraph) -> str:
     if snap.keyframes:
         lines.append(f"FIX {snap.keyframes[0].id}")
     for e in snap.edges:
-        if e.kind == "loop":
-            lines.append("# densevo loop")
+        if e.kind != "odometry":
+            lines.append(f"# densevo {e.kind}")
         info = _D_INV @ e.information() @ _D_INV
         lines.append(" ".join(
             ["EDGE_SE3:QUAT", str(e.cur), str(e.ref)] + _pose_fields(e.T_cur_ref)
@@ -125,7 +125,7 @@ def read_g2o(path: PathLike) -> PoseGraph:
         raise InputError(f"cannot read graph file {path}: {exc}") from None
     graph = PoseGraph()
     meta: Optional[List[str]] = None
-    loop_next = False
+    kind_next = "odometry"
     pending_edges = []
     for number, raw in enumerate(text.splitlines(), start=1):
         where = f"{path}:{number}"
@@ -136,8 +136,8 @@ def read_g2o(path: PathLike) -> PoseGraph:
             tokens = line[1:].split()
             if tokens[:2] == ["densevo", "keyframe"] and len(tokens) == 4:
                 meta = tokens[2:]
-            elif tokens[:2] == ["densevo", "loop"]:
-                loop_next = True
+            elif len(tokens) == 2 and tokens[0] == "densevo" and tokens[1] in EDGE_KINDS:
+                kind_next = tokens[1]
             continue
         tokens = line.split()
         tag = tokens[0]
@@ -178,10 +178,10 @@ def read_g2o(path: PathLike) -> PoseGraph:
             except np.linalg.LinAlgError:
                 raise InputError(f"{where}: information matrix is singular") from None
             covariance = 0.5 * (covariance + covariance.T)
-            pending_edges.append((where, Edge(j, i, T, covariance, "loop" if loop_next else "odometry")))
-            loop_next = False
+            pending_edges.append((where, Edge(j, i, T, covariance, kind_next)))
+            kind_next = "odometry"
         else:
-            loop_next = False
+            kind_next = "odometry"
     for where, edge in pending_edges:
         try:
             graph.add_edge(edge)

@@ -5,7 +5,9 @@ two keyframes: ``T_cur_ref``, the motion from the reference keyframe ``ref`` int
 keyframe ``cur``, and its covariance in densevo's convention (docs/conventions.md): the
 covariance of ``delta`` (``[v; w]``) in ``T_true = T_cur_ref @ exp(delta)``. Its inverse is the
 edge's information matrix. ``kind`` is ``'odometry'`` for the edge from one keyframe to the next
-(the tracker's chain) and ``'loop'`` for a verified loop closure.
+(the tracker's chain), ``'loop'`` for a verified loop closure, and ``'prediction'`` for the edge
+to a keyframe made from a failed frame: the tracker's constant-velocity prediction with a
+covariance set by the options (in real units, not an alignment's covariance).
 
 The graph is shared by the tracking thread (which adds keyframes and odometry edges) and the
 optimiser thread (which adds loop edges and writes optimised poses), so every access goes through
@@ -24,7 +26,7 @@ from ..errors import InputError
 
 __all__ = ["Edge", "Keyframe", "PoseGraph", "EDGE_KINDS"]
 
-EDGE_KINDS = ("odometry", "loop")
+EDGE_KINDS = ("odometry", "loop", "prediction")
 
 
 @dataclass

@@ -78,7 +78,9 @@ class OptimizeResult:
 
 def _noise(gtsam, edge: Edge, covariance_scale: float, kernel: str, width: float,
            loop_covariance_scale: float = 1.0):
-    scale = covariance_scale * (loop_covariance_scale if edge.kind == "loop" else 1.0)
+    # Prediction edges carry a covariance in real units; only alignment covariances are scaled.
+    scale = {"loop": covariance_scale * loop_covariance_scale,
+             "prediction": 1.0}.get(edge.kind, covariance_scale)
     C = to_gtsam_covariance(edge.covariance) * scale
     C = 0.5 * (C + C.T)
     base = gtsam.noiseModel.Gaussian.Covariance(C)
@@ -108,8 +110,9 @@ def optimize_poses(
     fixed: Optional[int] = None,
 ) -> OptimizeResult:
     """Optimise the keyframe poses of a graph (Levenberg-Marquardt), the first keyframe (or
-    ``fixed``) held at its pose. Edge covariances are multiplied by ``covariance_scale``, those
-    of loop edges by ``loop_covariance_scale`` as well. Returns the optimised ``T_world_kf`` by
+    ``fixed``) held at its pose. Alignment covariances (odometry and loop edges) are multiplied
+    by ``covariance_scale``, those of loop edges by ``loop_covariance_scale`` as well;
+    prediction edges are taken as they are. Returns the optimised ``T_world_kf`` by
     keyframe id."""
     gtsam = require_gtsam()
     kfs = list(keyframes)

@@ -74,8 +74,9 @@ class SlamOptions:
             loop edges after optimisation is 3.5 times that of odometry edges (12 in variance).
         failed_sd_translation, failed_sd_rotation_deg: the edge to a keyframe made from a
             failed frame holds the tracker's constant-velocity prediction; it gets these
-            standard deviations (m, degrees per axis) instead of "nothing known", so that the
-            graph stays connected and a stretch without loop closures keeps its place.
+            standard deviations (m, degrees per axis; not scaled by ``covariance_scale``)
+            instead of "nothing known", so that the graph stays connected and a stretch
+            without loop closures keeps its place (an edge of kind ``'prediction'``).
         loop_geometric_weight: ``AlignOptions.geometric_weight`` of the loop-closure
             alignments (the depth term helps over the wider baselines of loops; these run in
             the back end, off the tracking path).
@@ -300,9 +301,11 @@ class Slam:
             kf = self.graph.add_keyframe(r.index, r.timestamp, T_world, T_odom_kf=r.T_world_cam)
             self._kf_of_index[r.index] = kf.id
             if r.status != "first":
-                C = _regular(r.covariance) if r.ok else self._failed_covariance
-                self.graph.add_edge(Edge(self._kf_of_index[r.reference_index], kf.id,
-                                         r.T_cur_ref, C, "odometry"))
+                edge = (Edge(self._kf_of_index[r.reference_index], kf.id, r.T_cur_ref,
+                             _regular(r.covariance), "odometry") if r.ok else
+                        Edge(self._kf_of_index[r.reference_index], kf.id, r.T_cur_ref,
+                             self._failed_covariance, "prediction"))
+                self.graph.add_edge(edge)
             if r.status != "no_depth":  # failed keyframes too: a loop edge anchors them
                 self._frames[kf.id] = frame
             self._submit(kf.id)
