@@ -53,7 +53,11 @@ class SlamOptions:
         loop_max_distance: loop candidates lie within this distance (m) of the keyframe's
             current estimate.
         loop_max_angle_deg: ... and within this angle (degrees).
-        loop_max_candidates: candidates aligned per keyframe (nearest first).
+        loop_max_candidates: candidates aligned per keyframe (nearest first) in the final
+            loop search of :meth:`Slam.optimize`.
+        loop_live_candidates: candidates aligned per new keyframe while tracking goes on (at
+            most ``loop_max_candidates``); fewer keep the back end from lagging on a busy
+            machine, the final search aligns the others.
         loop_max_edges: loop edges kept per keyframe at most.
         loop_min_depth_agreement: verification: share of the candidate's points that land on
             the keyframe's measured depth (:func:`densevo.odometry.depth_agreement`).
@@ -91,6 +95,7 @@ class SlamOptions:
     loop_max_distance: float = 0.4
     loop_max_angle_deg: float = 30.0
     loop_max_candidates: int = 8
+    loop_live_candidates: int = 8
     loop_max_edges: int = 6
     loop_min_depth_agreement: float = 0.8
     loop_min_entropy_ratio: float = 0.9
@@ -136,7 +141,8 @@ class SlamOptions:
         for name in ("loop_min_depth_agreement", "loop_min_entropy_ratio"):
             if float(getattr(self, name)) > 1.0:
                 raise InputError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
-        for name, lo in (("loop_max_candidates", 0), ("loop_max_edges", 0),
+        for name, lo in (("loop_max_candidates", 0), ("loop_live_candidates", 0),
+                         ("loop_max_edges", 0),
                          ("max_iterations", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
@@ -362,15 +368,17 @@ class Slam:
     def _work(self, ids: List[int]) -> None:
         t0 = time.perf_counter()
         for kid in ids:  # every one (any() over a generator would stop at the first loop)
-            self._search_loops(kid)
+            self._search_loops(kid, self._options.loop_live_candidates)
         if ids:
             self._optimize_graph()
         self.stats.seconds += time.perf_counter() - t0
 
-    def _search_loops(self, kid: int) -> bool:
-        """Verify loop closures of keyframe ``kid``; True when an edge was added."""
+    def _search_loops(self, kid: int, limit: Optional[int] = None) -> bool:
+        """Verify loop closures of keyframe ``kid`` (at most ``limit`` candidates, default
+        ``loop_max_candidates``); True when an edge was added."""
         o = self._options
-        if kid not in self._frames or o.loop_max_candidates == 0 or o.loop_max_edges == 0:
+        limit = o.loop_max_candidates if limit is None else min(int(limit), o.loop_max_candidates)
+        if kid not in self._frames or limit == 0 or o.loop_max_edges == 0:
             return False
         have = self._loops_of.get(kid, 0)
         if have >= o.loop_max_edges:
@@ -378,7 +386,7 @@ class Slam:
         poses = self.graph.poses()
         exclude = [c for c in poses if (c, kid) in self._tried or c not in self._frames]
         candidates = loop_candidates(poses, kid, o.loop_max_distance, o.loop_max_angle_deg,
-                                     o.loop_max_candidates, exclude)
+                                     limit, exclude)
         added = False
         for cand in candidates:
             self._tried.add((cand, kid))
