@@ -473,6 +473,8 @@ def run_command(args: argparse.Namespace) -> int:
     config = read_config(args.config) if args.config is not None else None
     # --- slam: its options are the [slam] table of the config; tracking is in keyframe mode ---
     slam_mode = args.mode == "slam"
+    if args.graph is not None and not slam_mode:
+        raise InputError("--graph is written by --mode slam only")
     slam_config = dict(config).pop("slam", None) if slam_mode and config else None
     if slam_mode and config:
         config = {k: v for k, v in config.items() if k != "slam"}
