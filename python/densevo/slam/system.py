@@ -95,7 +95,7 @@ class SlamOptions:
     loop_max_distance: float = 0.4
     loop_max_angle_deg: float = 30.0
     loop_max_candidates: int = 8
-    loop_live_candidates: int = 8
+    loop_live_candidates: int = 2
     loop_max_edges: int = 6
     loop_min_depth_agreement: float = 0.8
     loop_min_entropy_ratio: float = 0.9
