@@ -33,6 +33,7 @@ from .errors import DensevoError, InputError
 from .odometry import FrameResult, Odometry
 from .options import OdometryOptions
 from .runner import SequenceRun, run_sequence
+from .slam import Slam, SlamOptions  # the solver (gtsam, extra 'slam') is imported on use
 
 __version__ = "0.1.0"
 
@@ -48,6 +49,8 @@ __all__ = [
     "PinholeCamera",
     "RgbdFrame",
     "SequenceRun",
+    "Slam",
+    "SlamOptions",
     "align",
     "buffer_cache_limits",
     "cached_buffer_bytes",

@@ -260,8 +260,9 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                         "(default: camera.txt in the folder, else the folder name's preset)")
     p.add_argument("--depth-scale", type=_positive_float, default=None,
                    help="depth image units per metre (default: from the data or its layout)")
-    p.add_argument("--mode", choices=("frame", "keyframe"), default=None,
-                   help="align with the previous frame or with a keyframe")
+    p.add_argument("--mode", choices=("frame", "keyframe", "slam"), default=None,
+                   help="align with the previous frame or with a keyframe, or run dense SLAM "
+                        "(keyframe graph, loop closures, optimised trajectory)")
     p.add_argument("--max-frames", type=_positive_int, default=None,
                    help="track only the first N frames")
     p.add_argument("--config", type=Path, default=None,
@@ -279,6 +280,11 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     viewer_cmd.add_viewer_arguments(p)
     fuse_cmd.add_fusion_arguments(p)
     # ---
+    # --- slam (densevo.cli.slam_cmd) ---
+    p.add_argument("--graph", type=Path, default=None,
+                   help="--mode slam: keyframe graph file, g2o format "
+                        "(default: <trajectory>.g2o)")
+    # --- end slam ---
     p.set_defaults(func=run_command)
 
 
@@ -289,9 +295,18 @@ def run_command(args: argparse.Namespace) -> int:
     fuse_cmd.check_fusion_args(args)  # optional extras: checked before tracking
     viewer_cmd.check_viewer_args(args)
     config = read_config(args.config) if args.config is not None else None
+    # --- slam: its options are the [slam] table of the config; tracking is in keyframe mode ---
+    slam_mode = args.mode == "slam"
+    if args.graph is not None and not slam_mode:
+        raise InputError("--graph is written by --mode slam only")
+    slam_config = dict(config).pop("slam", None) if slam_mode and config else None
+    if slam_mode and config:
+        config = {k: v for k, v in config.items() if k != "slam"}
+    # --- end slam ---
     options = build_options(
         config, source=f"config {args.config}" if args.config else "options",
-        overrides={"mode": args.mode, "depth_scale": args.depth_scale, "threads": args.threads},
+        overrides={"mode": "keyframe" if slam_mode else args.mode,
+                   "depth_scale": args.depth_scale, "threads": args.threads},
     )
     # -- input through a dataloader (densevo.io.loaders; see cli/inputs.py) ------------------
     opened = inputs.open_input(
@@ -311,6 +326,13 @@ def run_command(args: argparse.Namespace) -> int:
             folder = _results_folder(args, opened.name)
             traj_path = folder / results.TRAJECTORY_NAME
         plot = args.plot if args.plot is not None or folder is None else folder / "trajectory.png"
+        # --- slam ---
+        if slam_mode:
+            from .slam_cmd import run_slam_command
+
+            return run_slam_command(args, sequence, camera, camera_source, options, slam_config,
+                                    traj_path, run_settings(sequence, camera, options))
+        # --- end slam ---
         viewer = viewer_cmd.open_viewer(args, sequence, camera, options)  # None without --rerun
         try:
             outcome = track_and_report(
