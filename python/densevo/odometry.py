@@ -25,10 +25,14 @@ the alignment's status), when it has (almost) no valid depth (status ``'no_depth
 aligned, because it could not serve as the reference of the next frame), or when the estimate
 does not explain the current frame's depth (status ``'depth_mismatch'``, see
 :func:`depth_agreement`). A failed frame takes the predicted pose and the covariance
-:data:`UNKNOWN_COVARIANCE`, is counted in :attr:`Odometry.failures`, and becomes the new
-reference (in keyframe mode a keyframe), so tracking goes on from it instead of from an older
-frame the camera may have moved away from (after a jump, the frames that follow are tracked
-against the first frame of the new place).
+:data:`UNKNOWN_COVARIANCE` and is counted in :attr:`Odometry.failures`. It is never chained
+as if it were good: the reference stays the last good one (frame or keyframe), and the next
+frame is aligned against it with the prediction (constant velocity through the failed frame's
+predicted pose) as the initial guess. When that fails too, the frame is aligned against the
+newest failed frame (if it has depth); if that succeeds, the failed frame becomes the reference
+with its predicted pose, so that tracking restarts after a jump to another place instead of
+failing against a frame the camera has left for good (after a jump the frames that follow are
+tracked against the first frame of the new place).
 
 The depth check is :func:`densevo.depth_check.depth_agreement` (why it exists is explained
 there). Options are :class:`densevo.options.OdometryOptions`; :func:`densevo.runner.run_sequence`
@@ -40,7 +44,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -223,6 +227,10 @@ class Odometry:
         self._T_world_last: Optional[np.ndarray] = None
         self._T_world_prev: Optional[np.ndarray] = None
         self._first_entropy: Optional[float] = None
+        #: Index of the last frame tracked.
+        self._last_index = -1
+        #: (frame, index) of the newest failed frame while tracking is lost, else None.
+        self._lost_frame: Optional[Tuple[RgbdFrame, int]] = None
         #: Frames tracked so far (including the first and failed ones).
         self.frames = 0
         #: Frames whose alignment failed.
@@ -286,6 +294,7 @@ class Odometry:
         if self._ref is None:
             self._set_reference(frame, idx, self._initial.copy())
             self._T_world_last = self._initial.copy()
+            self._last_index = idx
             self.frames = 1
             return FrameResult(
                 index=idx, timestamp=stamp, T_world_cam=self._initial.copy(), T_cur_ref=np.eye(4),
@@ -296,32 +305,25 @@ class Odometry:
         keyframe_mode = self._options.mode == "keyframe"
         velocity = self._velocity()
         T_world_pred = self._T_world_last @ _inverse(velocity)
-        if keyframe_mode:
-            # T_cur_kf predicted = T_cur_last * T_last_kf.
+        if keyframe_mode or self._ref_index != self._last_index:
+            # The reference is not the last frame (a keyframe, or the last good frame before
+            # failed ones). T_cur_kf predicted = T_cur_last * T_last_kf.
             initial = velocity @ (_inverse(self._T_world_last) @ self._T_world_ref)
         else:
             initial = velocity
-        o = self._options
         t0 = time.perf_counter()
-        result = None
-        inliers = agreement = float("nan")
-        if frame.valid_depth_ratio < o.min_valid_depth:
-            # Not aligned: photometric alignment would not even look at this frame's depth, but
-            # the frame is the next reference, and a reference without depth has no points.
-            ok, status, iterations = False, "no_depth", 0
-        else:
-            result = align(
-                self._ref, frame, self._align, initial=initial,
-                prior_mean=initial if o.use_prior else None,
-            )
-            ok, status, iterations = bool(result.ok), str(result.status), int(result.iterations)
-            inliers = float(result.inlier_ratio)
-            if ok and o.min_depth_agreement > 0.0:
-                agreement, compared = depth_agreement(self._ref, frame, result.T_cur_ref)
-                if compared >= DEPTH_CHECK_MIN_POINTS and agreement < o.min_depth_agreement:
-                    ok, status = False, "depth_mismatch"
+        result, ok, status, iterations, inliers, agreement = self._align_to(self._ref, frame, initial)
+        if not ok and self._lost_frame is not None and status != "no_depth":
+            # Lost since the last good frame: try the newest failed frame (its pose is only
+            # predicted, but after a jump it is the first view of the new place).
+            retry = self._align_to(self._lost_frame[0], frame, velocity)
+            if retry[1]:
+                lost, lost_index = self._lost_frame
+                self._set_reference(lost, lost_index, self._T_world_last)
+                result, ok, status, iterations, inliers, agreement = retry
         ms = 1000.0 * (time.perf_counter() - t0)
 
+        o = self._options
         ratio = float("nan")
         if ok:
             assert result is not None
@@ -334,7 +336,10 @@ class Odometry:
             covariance = UNKNOWN_COVARIANCE.copy()
             self.failures += 1
 
-        if not keyframe_mode or not ok:
+        if not ok:
+            # A failed frame is never chained as if it were good: the reference stays.
+            new_reference = False
+        elif not keyframe_mode:
             new_reference = True
         else:
             ratio = self._entropy_ratio(covariance)
@@ -354,8 +359,36 @@ class Odometry:
         self._T_world_last = T_world_cur
         if new_reference:
             self._set_reference(frame, idx, T_world_cur)
+        # The newest failed frame with depth, kept while tracking is lost (see the module
+        # comment); a good frame ends that.
+        if ok:
+            self._lost_frame = None
+        elif status != "no_depth":
+            self._lost_frame = (frame, idx)
+        self._last_index = idx
         self.frames += 1
         return out
+
+    def _align_to(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray):
+        """Alignment of ``frame`` against ``ref`` and the depth check: ``(result, ok, status,
+        iterations, inlier_ratio, depth_agreement)``."""
+        o = self._options
+        inliers = agreement = float("nan")
+        if frame.valid_depth_ratio < o.min_valid_depth:
+            # Not aligned: photometric alignment would not even look at this frame's depth, and
+            # a frame without depth could never be a reference (it has no points).
+            return None, False, "no_depth", 0, inliers, agreement
+        result = align(
+            ref, frame, self._align, initial=initial,
+            prior_mean=initial if o.use_prior else None,
+        )
+        ok, status, iterations = bool(result.ok), str(result.status), int(result.iterations)
+        inliers = float(result.inlier_ratio)
+        if ok and o.min_depth_agreement > 0.0:
+            agreement, compared = depth_agreement(ref, frame, result.T_cur_ref)
+            if compared >= DEPTH_CHECK_MIN_POINTS and agreement < o.min_depth_agreement:
+                ok, status = False, "depth_mismatch"
+        return result, ok, status, iterations, inliers, agreement
 
     def _set_reference(self, frame: RgbdFrame, index: int, T_world_ref: np.ndarray) -> None:
         self._ref = frame
@@ -382,21 +415,34 @@ class Odometry:
 
     def reference_position(self, history: Sequence[FrameResult]) -> int:
         """Position in ``history`` of the frame that is the reference after it (whose images
-        :meth:`restore` needs): the last frame in frame mode, the last keyframe otherwise."""
+        :meth:`restore` needs): the last frame that became a reference (in frame mode the last
+        good frame)."""
         if not history:
             raise InputError("cannot restore odometry from an empty history")
-        if self._options.mode == "frame":
-            return len(history) - 1
         for k in range(len(history) - 1, -1, -1):
             if history[k].keyframe:
                 return k
         raise InputError("history has no keyframe (the first frame is always one)")
 
-    def restore(self, history: Sequence[FrameResult], reference: RgbdFrame) -> None:
+    def lost_position(self, history: Sequence[FrameResult]) -> Optional[int]:
+        """Position in ``history`` of the newest failed frame that the next frame is retried
+        against (tracking lost since the last good frame), or None."""
+        for k in range(len(history) - 1, 0, -1):
+            if history[k].ok:
+                return None
+            if history[k].status != "no_depth":
+                return k
+        return None
+
+    def restore(
+        self, history: Sequence[FrameResult], reference: RgbdFrame,
+        lost_frame: Optional[RgbdFrame] = None,
+    ) -> None:
         """Continue after ``history``, the results of an earlier run with the same options.
 
         ``reference`` is the frame at :meth:`reference_position` of ``history``, rebuilt from its
-        images. The state (reference, its pose, the last two poses, the keyframe's first entropy
+        images; ``lost_frame`` the frame at :meth:`lost_position` (when not None), without which
+        the first frame after the resume point is not retried against it. The state (reference, its pose, the last two poses, the keyframe's first entropy
         and the counters) is recomputed from ``history`` exactly as tracking had left it, so
         continuing gives the same poses as a run that was never interrupted, provided the poses
         and covariances in ``history`` are the exact values (not rounded).
@@ -417,6 +463,16 @@ class Odometry:
         if self._options.mode == "keyframe" and pos + 1 < len(history) and history[pos + 1].ok:
             self._first_entropy = differential_entropy(history[pos + 1].covariance)
         self.frames = len(history)
+        self._last_index = int(history[-1].index)
+        # The newest failed frame (at lost_position), rebuilt from its images by the caller.
+        lost = self.lost_position(history)
+        self._lost_frame = None
+        if lost is not None and lost_frame is not None:
+            if not isinstance(lost_frame, RgbdFrame):
+                raise InputError(
+                    f"lost_frame must be a densevo.RgbdFrame, got {type(lost_frame).__name__}"
+                )
+            self._lost_frame = (lost_frame, int(history[lost].index))
         self.failures = sum(1 for r in history if not r.ok)
         self.keyframes = sum(1 for r in history if r.keyframe)
 

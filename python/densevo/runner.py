@@ -150,7 +150,11 @@ def run_sequence(
                 f"cannot resume: frame index {ref_index} is outside the sequence "
                 f"({len(sequence)} frames)"
             )
-        odometry.restore(results, _load(sequence, odometry, ref_index))
+        lost = odometry.lost_position(results)
+        lost_frame = None
+        if lost is not None and 0 <= int(results[lost].index) < len(sequence):
+            lost_frame = _load(sequence, odometry, int(results[lost].index))
+        odometry.restore(results, _load(sequence, odometry, ref_index), lost_frame)
         start = int(results[-1].index) + 1
 
     indices = range(start, total)

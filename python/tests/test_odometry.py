@@ -266,8 +266,9 @@ def test_failed_frame_takes_prediction_and_tracking_recovers(synth_seq, synth_di
     failed = results[bad]
     assert not failed.ok and failed.status in ("too_few_residuals", "degenerate", "inconsistent")
     np.testing.assert_allclose(failed.T_world_cam, predicted, atol=1e-12)
-    assert failed.keyframe, "a failed frame becomes the new reference"
-    assert results[bad + 1].reference_index == bad
+    assert not failed.keyframe, "a failed frame is not chained as if it were good"
+    # The next frame is aligned against the last good frame, with the prediction.
+    assert results[bad + 1].reference_index == bad - 1 and results[bad + 1].ok
     assert odo.failures >= 1 and odo.failures == sum(not r.ok for r in results)
     assert all(r.ok for r in results[bad + 2:]), "tracking recovers after the failure"
     from densevo.io import Trajectory
@@ -276,15 +277,18 @@ def test_failed_frame_takes_prediction_and_tracking_recovers(synth_seq, synth_di
     assert ate(synth_seq.groundtruth, est).rmse < 0.01
 
 
-def test_failed_frame_in_keyframe_mode_becomes_keyframe(synth_seq, synth_dir):
+def test_failed_frame_in_keyframe_mode_keeps_the_keyframe(synth_seq, synth_dir):
     cam = camera_of(synth_dir)
     odo = Odometry(cam, OdometryOptions(mode="keyframe"))
     for i in range(6):
         rgb, depth = synth_seq.read_frame(i)
+        before = odo.reference_index
         r = odo.track(np.zeros_like(rgb) if i == 3 else rgb, depth, float(i))
         if i == 3:
-            assert not r.ok and r.keyframe and odo.reference_index == 3
-    assert odo.failures >= 1
+            assert not r.ok and not r.keyframe and odo.reference_index == before
+        if i == 4:
+            assert r.ok and r.reference_index != 3
+    assert odo.failures == 1
 
 
 def test_motion_prior_option_runs_and_stays_accurate(synth_seq, synth_dir):

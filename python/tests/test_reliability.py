@@ -175,15 +175,20 @@ def check_failure_reports(rows, gt_poses, label):
         assert by_index[k].status == status, (label, by_index[k].status)
     failed = [r.index for r in rows if not r.ok]
     for i in failed:
-        # A frame fails only when it is bad itself or was aligned against a bad frame (which
-        # became the reference: then the next frame shows whether tracking recovers).
-        assert i in INJECTED or by_index[i].reference_index in INJECTED, (label, i, failed)
+        # A frame fails only when it is bad itself: a failed frame never becomes the
+        # reference, the next frame is aligned against the last good one (or, after a jump,
+        # against the first frame of the new place).
+        assert i in INJECTED, (label, i, failed)
     for r in rows[1:]:
         if r.index not in INJECTED and r.reference_index not in INJECTED:
             assert r.ok, (label, r.index, r.status)
     for k in INJECTED:
-        if k + 2 < FRAMES:
-            assert by_index[k + 2].ok, (label, "no recovery two frames after", INJECTED[k])
+        if k + 1 < FRAMES and k + 1 not in INJECTED:
+            assert by_index[k + 1].ok, (label, "no recovery after", INJECTED[k])
+            # No bad frame is a reference, except the jump frame (the first view of the new
+            # place, with its predicted pose).
+            if k != JUMP:
+                assert by_index[k + 1].reference_index != k, (label, INJECTED[k])
     # After the teleport the frames are consistent with each other again: the first one after
     # the jump is tracked against the jump frame at once.
     assert by_index[JUMP + 1].ok and by_index[JUMP + 1].reference_index == JUMP, label
