@@ -222,6 +222,7 @@ std::string optionsRepr(const AlignOptions& o) {
      << toString(o.scale.type) << "', min_gradient=" << o.min_gradient << ", geometric_weight=" << o.geometric_weight;
   if (o.geometric_weight > 0)
     os << ", depth_weight='" << toString(o.depth_weight.type) << "', depth_weight_param=" << o.depth_weight.param;
+  if (o.joint_depth) os << ", joint_depth=True, joint_nu=" << o.joint_nu;
   if (!o.prior_information.isZero(0.0)) os << ", prior_information=diag(" << o.prior_information.diagonal().transpose() << ")";
   os << ", covariance_window=" << o.covariance_window << ")";
   return os.str();
@@ -405,6 +406,10 @@ NB_MODULE(_core, m) {
                    [](AlignOptions& o, float s) { o.scale.fixed_sigma = s; })
       .def_rw("min_gradient", &AlignOptions::min_gradient)
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
+      .def_rw("joint_depth", &AlignOptions::joint_depth,
+              "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "
+              "Student-t over (r_I, r_Z) with a jointly estimated 2x2 scale, instead of geometric_weight.")
+      .def_rw("joint_nu", &AlignOptions::joint_nu, "Degrees of freedom of the joint term's bivariate t.")
       .def_prop_rw("depth_weight", [](const AlignOptions& o) { return std::string(toString(o.depth_weight.type)); },
                    [](AlignOptions& o, const std::string& s) {
                      setWeightFunction(o.depth_weight, s, "depth_weight", "depth_weight_param");

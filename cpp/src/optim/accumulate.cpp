@@ -106,6 +106,29 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
 
 }  // namespace
 
+void accumulateWeightedBlock(const float* w, const float* wr, const float* const* J, std::size_t n, float* packed) {
+  constexpr int L = 16;
+  const std::size_t lanes_end = n / L * L;
+  alignas(64) float acc[27][L];
+  for (int half = 0; half < 2; ++half) {
+    accumulateRows<0, 5>(w, wr, J, lanes_end, half, acc);
+    accumulateRows<1, 4>(w, wr, J, lanes_end, half, acc);
+    accumulateRows<2, 3>(w, wr, J, lanes_end, half, acc);
+  }
+  for (int k = 0; k < 27; ++k) {
+    float t = 0;
+    for (int l = 0; l < L; ++l) t += acc[k][l];
+    packed[k] += t;
+  }
+  for (std::size_t i = lanes_end; i < n; ++i) {  // tail
+    const float Ji[6] = {J[0][i], J[1][i], J[2][i], J[3][i], J[4][i], J[5][i]};
+    int k = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int c = a; c < 6; ++c) packed[k++] += w[i] * Ji[a] * Ji[c];
+    for (int a = 0; a < 6; ++a) packed[21 + a] += wr[i] * Ji[a];
+  }
+}
+
 double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight& weight, double term_weight) {
   const float inv = 1.f / sigma;
   return kernels::dispatch(weight, [&](auto kern) {

@@ -156,6 +156,10 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
     st.depth_residuals = impl_->countOf("depth");
     st.sigma = m.terms().front().sigma;
     st.depth_sigma = impl_->sigmaOf("depth");
+    if (m.terms().front().twoRows()) {  // the joint term: its depth row
+      st.depth_sigma = m.terms().front().sigma2;
+      st.depth_residuals = st.depth_sigma > 0 ? st.residuals : 0;
+    }
     res.iterations += it;
     res.levels.push_back(st);
     have_final = finest;

@@ -72,6 +72,10 @@ void AlignOptions::validate() const {
   depth_weight.validate();
   if (!(min_gradient >= 0) || !std::isfinite(min_gradient)) bad("min_gradient: expected a finite value >= 0");
   if (!(geometric_weight >= 0) || !std::isfinite(geometric_weight)) bad("geometric_weight: expected a finite value >= 0");
+  if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
+  if (joint_depth && geometric_weight != 0)
+    bad("geometric_weight: expected 0 with joint_depth (the joint term weighs the depth residual by its "
+        "estimated scale)");
   if (!prior_information.allFinite()) bad("prior_information: expected finite values");
   if (!(prior_information - prior_information.transpose()).isZero(1e-9 * (1 + prior_information.norm())))
     bad("prior_information: expected a symmetric matrix");

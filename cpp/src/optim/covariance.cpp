@@ -194,7 +194,9 @@ Eigen::Matrix<double, 6, 6> scoreCovariance(const ReferencePoints& pts, int w, i
         const float* __restrict r = buf.r.data();
         const float* __restrict J[6] = {buf.j[0].data(), buf.j[1].data(), buf.j[2].data(),
                                         buf.j[3].data(), buf.j[4].data(), buf.j[5].data()};
-        if (shifted) {
+        if (term.weighted) {
+          std::copy(term.weighted + b, term.weighted + e, wr + b);
+        } else if (shifted) {
           shiftResiduals(r, J, pending, wr, b, e);
           for (std::size_t i = b; i < e; ++i) wr[i] = kern.weight(wr[i] * inv) * scale * wr[i];  // vectorises
         } else {

@@ -32,6 +32,20 @@ float firstScaleInv(float sigma, const ScaleOptions& so) {
 
 std::vector<TermSpec> registeredTerms(const AlignOptions& o) {
   std::vector<TermSpec> terms;
+  if (o.joint_depth) {
+    // The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): one term, a
+    // bivariate t with a jointly estimated 2x2 scale (residuals_joint.hpp).
+    TermSpec joint;
+    joint.term = std::make_shared<PhotometricDepthResidual>();
+    joint.weight = RobustWeight{WeightFunction::StudentT, o.joint_nu};
+    joint.scale = o.scale;
+    joint.scale.nu = o.joint_nu;
+    joint.min_informative_sigma = kMinInformativeDepthSigma;
+    joint.needs_depth = true;
+    joint.adds_depth_points = false;
+    terms.push_back(joint);
+    return terms;
+  }
   // The lecture's photometric term (Kerl et al., ICRA 2013): the primary term.
   TermSpec photo;
   photo.term = std::make_shared<PhotometricResidual>();
@@ -59,8 +73,10 @@ std::vector<TermSpec> registeredTerms(const AlignOptions& o) {
 /// same thread (see Lease): at 640x480 they hold several MB, and allocating them afresh for
 /// every frame costs page faults comparable to a whole level's evaluation.
 struct AlignmentProblem::Workspace {
-  std::vector<ResidualBuffer> bufs;  // one per term
-  std::vector<float> scratch, gathered;
+  std::vector<ResidualBuffer> bufs;  // one per row of every term
+  std::vector<float> scratch, gathered, gathered2;
+  std::vector<float> score_i, score_z;  // score weights of a two-row term
+  std::vector<double> sums3;            // per-chunk sums of the bivariate scale pass
   CovarianceWorkspace covariance;
 };
 
@@ -110,7 +126,10 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
         std::to_string(r.maxLevels()) + ", got " + std::to_string(opt_.levels));
   if (specs.empty()) bad("terms: expected at least one residual term");
   Workspace& ws = lease_->get();
-  if (ws.bufs.size() < specs.size()) ws.bufs.resize(specs.size());
+  std::size_t rows = 0;
+  for (const TermSpec& sp : specs) rows += sp.term && sp.term->rows() == 2 ? 2 : 1;
+  if (ws.bufs.size() < rows) ws.bufs.resize(rows);
+  std::size_t next_buf = 0;
   chunks_.threads = opt_.threads;
   chunk_sum_.assign(chunks_.count, 0.0);
   for (std::size_t i = 0; i < specs.size(); ++i) {
@@ -120,8 +139,14 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
     t.spec.weight.validate();
     // The Student-t scale and weight describe one distribution: use the weight's nu.
     if (t.spec.weight.type == WeightFunction::StudentT) t.spec.scale.nu = t.spec.weight.param;
-    t.buf = &ws.bufs[i];
+    t.buf = &ws.bufs[next_buf++];
     t.buf->count = 0;
+    if (t.spec.term->rows() == 2) {
+      t.buf2 = &ws.bufs[next_buf++];
+      t.buf2->count = 0;
+    } else if (t.spec.term->rows() != 1) {
+      bad("terms[" + std::to_string(i) + "]: expected a term of 1 or 2 rows");
+    }
     t.count.assign(chunks_.count, 0);
     t.cost.assign(chunks_.count, 0.0);
     t.scale_pass.assign(chunks_.count, 0.0);
@@ -146,13 +171,16 @@ TermState* AlignmentProblem::find(const std::string& name) {
 void AlignmentProblem::setLevel(int l) {
   level_ = l;
   const bool depth = needsDepth();
+  bool depth_points = false;
+  for (const TermState& t : terms_)
+    if (t.active && t.spec.needs_depth && t.spec.adds_depth_points) depth_points = true;
   const PinholeCamera cam = ref_.levelCamera(l);
   // Pixel selection of level l. Box-filter downsampling halves the noise of the intensity
   // gradient at every level while edges keep their gradient, so the threshold, set against the
   // noise at full resolution, is halved per level: the same share of noise-only pixels is
   // selected everywhere, and coarse levels keep the weak gradients that widen the basin of
   // convergence.
-  ctx_.ref = &ref_.referencePoints(l, SelectionParams{std::ldexp(opt_.min_gradient, -l), depth});
+  ctx_.ref = &ref_.referencePoints(l, SelectionParams{std::ldexp(opt_.min_gradient, -l), depth_points});
   ctx_.cur_intensity = &cur_.intensityGradient(l);
   ctx_.cur_depth = depth ? &cur_.depthGradient(l) : nullptr;
   ctx_.fx = static_cast<float>(cam.fx());
@@ -162,12 +190,22 @@ void AlignmentProblem::setLevel(int l) {
   ctx_.min_depth = std::max(cur_.options().min_depth, 1e-3f);
   const std::size_t n = ctx_.ref->size();
   for (TermState& t : terms_)
-    if (t.active) t.buf->reserve(n);
+    if (t.active) {
+      t.buf->reserve(n);
+      if (t.buf2) t.buf2->reserve(n);
+    }
   chunks_.split(n);
 }
 
 void AlignmentProblem::resetScales() {
-  for (TermState& t : terms_) t.sigma = -1.f;
+  for (TermState& t : terms_) {
+    t.sigma = -1.f;
+    t.sigma2 = -1.f;
+    // A dropped depth row stays dropped for the rest of the alignment (as a dropped term).
+    const bool depth = t.joint.depth;
+    t.joint = BivariateScale();
+    t.joint.depth = depth;
+  }
 }
 
 // ---- Passes ------------------------------------------------------------------------------------
@@ -177,12 +215,21 @@ void AlignmentProblem::evaluate(const SE3d& T, bool frozen) {
   const Eigen::Vector3f t = T.translation().cast<float>();
   std::fill(std::begin(pending_), std::end(pending_), 0.f);
   for (TermState& term : terms_)
-    term.fused_inv = frozen && term.sigma > 0 ? firstScaleInv(term.sigma, term.spec.scale) : 0.f;
+    term.fused_inv = frozen && term.sigma > 0 && !term.twoRows() ? firstScaleInv(term.sigma, term.spec.scale) : 0.f;
   chunks_.run([&](int k) {
     const std::size_t b = chunks_.begin[k];
     for (TermState& term : terms_) {
       if (!term.active) continue;
       ResidualBuffer& buf = *term.buf;
+      if (term.twoRows()) {
+        ResidualBuffer* rows[2] = {term.buf, term.buf2};
+        const std::size_t n = term.spec.term->evaluateRows(ctx_, R, t, b, chunks_.end[k], rows, b);
+        term.count[k] = n;
+        if (frozen && term.joint.valid())
+          term.cost[k] = bivariateCost(buf.r.data() + b, term.buf2->r.data() + b, n, whitening(term.joint),
+                                       term.spec.scale.nu, term.spec.term_weight);
+        continue;
+      }
       const std::size_t n = term.spec.term->evaluate(ctx_, R, t, b, chunks_.end[k], buf, b);
       term.count[k] = n;
       if (frozen && term.sigma > 0)
@@ -235,12 +282,77 @@ float AlignmentProblem::estimateSigma(TermState& t) {
   return std::max(sigma, so.min_sigma);
 }
 
+void AlignmentProblem::estimateJointScale(TermState& t) {
+  Workspace& ws = lease_->get();
+  BivariateScaleOptions o;
+  o.nu = t.spec.scale.nu;
+  o.tolerance = t.spec.scale.tolerance;
+  o.min_sigma_i = t.spec.scale.min_sigma;
+  o.min_informative_z = t.spec.min_informative_sigma;
+  const ResidualBuffer& b0 = *t.buf;
+  const ResidualBuffer& b1 = *t.buf2;
+  BivariateScale start = t.joint;
+  if (!start.valid() || !(t.sigma > 0)) {
+    // First linearisation of the level: a robust start from the gathered residuals.
+    ws.gathered.resize(t.total);
+    ws.gathered2.resize(t.total);
+    std::size_t n = 0;
+    for (int k = 0; k < chunks_.count; ++k) {
+      std::copy_n(b0.r.data() + chunks_.begin[k], t.count[k], ws.gathered.data() + n);
+      std::copy_n(b1.r.data() + chunks_.begin[k], t.count[k], ws.gathered2.data() + n);
+      n += t.count[k];
+    }
+    const bool depth = t.joint.depth;
+    start = bivariateScaleStart(ws.gathered.data(), ws.gathered2.data(), n, o, ws.scratch);
+    if (!depth) start.depth = false;
+  }
+  ws.sums3.assign(3 * static_cast<std::size_t>(chunks_.count), 0.0);
+  t.joint = iterateBivariateScale(t.total, start, o, [&](const Whitening& W, double* out) {
+    chunks_.run([&](int k) {
+      const std::size_t b = chunks_.begin[k];
+      bivariateScalePass(b0.r.data() + b, b1.r.data() + b, t.count[k], W, o.nu, &ws.sums3[3 * k]);
+    });
+    out[0] = out[1] = out[2] = 0;
+    for (int k = 0; k < chunks_.count; ++k)  // fixed order: deterministic
+      for (int a = 0; a < 3; ++a) out[a] += ws.sums3[3 * k + a];
+  });
+  t.sigma = static_cast<float>(std::sqrt(t.joint.ii));
+  t.sigma2 = t.joint.depth ? static_cast<float>(std::sqrt(t.joint.zz)) : -1.f;
+}
+
 NormalEquations AlignmentProblem::linearize() {
   NormalEquations ne;
   bool first = true;
   for (TermState& t : terms_) {
     t.reference_count = t.total;
     if (!t.active || t.total < t.spec.min_residuals) continue;
+    if (t.twoRows()) {
+      if (t.total == 0) continue;
+      estimateJointScale(t);
+      const Whitening W = whitening(t.joint);
+      const ResidualBuffer& b0 = *t.buf;
+      const ResidualBuffer& b1 = *t.buf2;
+      parts_.assign(static_cast<std::size_t>(chunks_.count), NormalEquations());
+      chunks_.run([&](int k) {
+        const std::size_t b = chunks_.begin[k];
+        const float* JI[6] = {b0.j[0].data() + b, b0.j[1].data() + b, b0.j[2].data() + b,
+                              b0.j[3].data() + b, b0.j[4].data() + b, b0.j[5].data() + b};
+        const float* JZ[6] = {b1.j[0].data() + b, b1.j[1].data() + b, b1.j[2].data() + b,
+                              b1.j[3].data() + b, b1.j[4].data() + b, b1.j[5].data() + b};
+        accumulateBivariate(b0.r.data() + b, JI, b1.r.data() + b, JZ, t.count[k], W, t.spec.scale.nu,
+                            t.spec.term_weight, parts_[k]);
+      });
+      NormalEquations part;
+      for (int k = 0; k < chunks_.count; ++k) part += parts_[k];  // fixed order: deterministic
+      part.symmetrize();
+      if (first) {
+        ne = part;
+        first = false;
+      } else {
+        ne += part;
+      }
+      continue;
+    }
     t.sigma = estimateSigma(t);
     if (t.sigma < t.spec.min_informative_sigma) {
       // No information (see TermSpec::min_informative_sigma): dropped for the rest of this
@@ -281,8 +393,51 @@ void AlignmentProblem::setPendingStep(const Eigen::Matrix<double, 6, 1>& delta) 
 
 Eigen::Matrix<double, 6, 6> AlignmentProblem::scoreCovariance(int radius) {
   std::vector<ScoreTerm> scores;
+  Workspace& ws = lease_->get();
   for (const TermState& t : terms_) {
     if (!t.active || t.total < t.spec.min_residuals) continue;
+    if (t.twoRows()) {
+      if (!t.joint.valid()) continue;
+      // The score of a pair, w J^T Sigma^-1 r, as the scores of its two rows with precomputed
+      // weights (residuals_joint.hpp); after an unevaluated step, at r + J delta.
+      const Whitening W = whitening(t.joint);
+      const std::size_t cap = t.buf->r.size();
+      ws.score_i.resize(cap);
+      ws.score_z.resize(cap);
+      const bool shifted = std::any_of(std::begin(pending_), std::end(pending_), [](float x) { return x != 0.f; });
+      chunks_.run([&](int k) {
+        const std::size_t b = chunks_.begin[k], n = t.count[k];
+        const float* rI = t.buf->r.data() + b;
+        const float* rZ = t.buf2->r.data() + b;
+        float* gI = ws.score_i.data() + b;
+        float* gZ = ws.score_z.data() + b;
+        if (shifted) {
+          // gI, gZ first hold the shifted residuals, then their weights (element-wise in place).
+          for (std::size_t i = 0; i < n; ++i) {
+            float a = rI[i], c = rZ[i];
+            for (int d = 0; d < 6; ++d) {
+              a += t.buf->j[d][b + i] * pending_[d];
+              c += t.buf2->j[d][b + i] * pending_[d];
+            }
+            gI[i] = a;
+            gZ[i] = c;
+          }
+          bivariateScoreWeights(gI, gZ, n, W, t.spec.scale.nu, t.spec.term_weight, gI, gZ);
+        } else {
+          bivariateScoreWeights(rI, rZ, n, W, t.spec.scale.nu, t.spec.term_weight, gI, gZ);
+        }
+      });
+      ScoreTerm si{t.buf, t.count.data(), 1.f, RobustWeight{WeightFunction::L2, 0.f}, 1.0};
+      si.weighted = ws.score_i.data();
+      scores.push_back(si);
+      if (W.dof > 1) {
+        ScoreTerm sz = si;
+        sz.buf = t.buf2;
+        sz.weighted = ws.score_z.data();
+        scores.push_back(sz);
+      }
+      continue;
+    }
     scores.push_back({t.buf, t.count.data(), t.sigma, t.spec.weight, t.spec.term_weight});
   }
   return densevo::scoreCovariance(*ctx_.ref, ctx_.cur_intensity->width(), ctx_.cur_intensity->height(), chunks_,

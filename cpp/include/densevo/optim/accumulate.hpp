@@ -57,6 +57,11 @@ double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight
 void accumulateNormalEquations(const float* r, const float* const* J, std::size_t n, float sigma,
                                const RobustWeight& weight, double term_weight, NormalEquations& ne);
 
+/// Adds to packed[0..27) (the 21 upper-triangle entries of H, row-major, then the 6 of b) the
+/// sums w_i J_i^T J_i and wr_i J_i^T over i < n, with explicit weights w and weighted residuals
+/// wr (as the blocks of accumulateNormalEquations: 16 float lanes; meant for n <= 1024).
+void accumulateWeightedBlock(const float* w, const float* wr, const float* const* J, std::size_t n, float* packed);
+
 /// The normal equations of one term over its chunk segments (counts[k] residuals from
 /// chunks.begin[k]), the chunks in parallel and their sums added in chunk order; symmetric.
 /// `parts` is working memory (one entry per chunk).

@@ -70,6 +70,13 @@ struct AlignOptions {
   double geometric_weight = 0.0;
   RobustWeight depth_weight{WeightFunction::StudentT, 5.f};
   ScaleOptions depth_scale = alignScaleDefaults();
+  /// The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013) instead of the
+  /// separate terms: per point the pair (r_I, r_Z) under a bivariate Student-t with joint_nu
+  /// degrees of freedom and a 2x2 scale matrix estimated with the motion (residuals_joint.hpp).
+  /// Replaces the photometric term (weight, scale estimator and scale tolerance of `scale` are
+  /// used for its iteration); geometric_weight must then be 0.
+  bool joint_depth = false;
+  float joint_nu = 5.f;  ///< degrees of freedom of the bivariate t (> 0)
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
   // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
   Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();

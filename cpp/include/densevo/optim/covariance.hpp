@@ -23,6 +23,9 @@ struct ScoreTerm {
   float sigma = 1.f;
   RobustWeight weight;
   double term_weight = 1.0;
+  /// Precomputed score weights (the factor of J_i in g_i, per residual, at the residual's
+  /// position) instead of term_weight w(r / sigma) r / sigma^2; `pending` then does not apply.
+  const float* weighted = nullptr;
 };
 
 /// Working memory of scoreCovariance, reused between calls (sized for the largest level seen;

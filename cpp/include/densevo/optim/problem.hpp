@@ -17,6 +17,7 @@
 #include "densevo/optim/covariance.hpp"
 #include "densevo/optim/normal_equations.hpp"
 #include "densevo/optim/residuals.hpp"
+#include "densevo/optim/residuals_joint.hpp"
 #include "densevo/robust/robust.hpp"
 
 #include <Eigen/Core>
@@ -43,6 +44,9 @@ struct TermSpec {
   /// The term reads the current depth gradient (LevelContext::cur_depth), and the reference
   /// point selection adds the points of the depth term while an active term needs it.
   bool needs_depth = false;
+  /// With needs_depth: the selection adds the depth term's points (pixels with a defined depth
+  /// gradient). The joint term uses the photometric points only.
+  bool adds_depth_points = true;
 };
 
 /// The state of one term on the current level: its buffer, per-chunk residual counts and sums,
@@ -61,9 +65,15 @@ struct TermState {
   float fused_inv = 0.f;
   float sigma = -1.f;                ///< scale of the last linearisation (<= 0: none yet)
   std::size_t reference_count = 0;   ///< residuals at the last linearisation (see dataCost)
+  // A two-row term (ResidualTerm::rows() == 2, the bivariate t of residuals_joint.hpp):
+  ResidualBuffer* buf2 = nullptr;    ///< row 1 (depth), at the same positions as buf
+  BivariateScale joint;              ///< its 2x2 scale (sigma = sqrt(ii), sigma2 = sqrt(zz))
+  float sigma2 = -1.f;               ///< scale of row 1 (<= 0: none, or the row was dropped)
+  bool twoRows() const { return buf2 != nullptr; }
 };
 
-/// The terms of AlignOptions, in order: photometric (always), depth (geometric_weight > 0).
+/// The terms of AlignOptions, in order: photometric (always), depth (geometric_weight > 0);
+/// with joint_depth, the one joint photometric + depth term instead.
 std::vector<TermSpec> registeredTerms(const AlignOptions& options);
 
 class AlignmentProblem {
@@ -120,6 +130,7 @@ class AlignmentProblem {
   struct Workspace;
   class Lease;
   float estimateSigma(TermState& t);
+  void estimateJointScale(TermState& t);
   bool needsDepth() const;
 
   const RgbdFrame& ref_;

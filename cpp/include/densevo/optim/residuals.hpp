@@ -57,6 +57,16 @@ class ResidualTerm {
   virtual std::size_t evaluate(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
                                std::size_t begin, std::size_t end, ResidualBuffer& out,
                                std::size_t out_begin) const = 0;
+  /// Residual rows per point: 1, or 2 for a term with a vector residual per point (the joint
+  /// photometric + depth term, residuals_joint.hpp).
+  virtual int rows() const { return 1; }
+  /// Evaluation of all rows: row k of the valid points to out[k] (rows() buffers), at the same
+  /// positions in every buffer. The default is evaluate() into out[0].
+  virtual std::size_t evaluateRows(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
+                                   std::size_t begin, std::size_t end, ResidualBuffer* const* out,
+                                   std::size_t out_begin) const {
+    return evaluate(ctx, R, t, begin, end, *out[0], out_begin);
+  }
 };
 
 /// The lecture's photometric residual r(x, xi) = I1(x) - I2(pi(T(xi) Z(x) K^-1 x)),
