@@ -73,6 +73,8 @@ void AlignOptions::validate() const {
   if (!(min_gradient >= 0) || !std::isfinite(min_gradient)) bad("min_gradient: expected a finite value >= 0");
   if (!(geometric_weight >= 0) || !std::isfinite(geometric_weight)) bad("geometric_weight: expected a finite value >= 0");
   if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
+  if (!(joint_depth_information > 0 && joint_depth_information <= 1))
+    bad("joint_depth_information: expected a value in (0, 1]");
   if (joint_depth && geometric_weight != 0)
     bad("geometric_weight: expected 0 with joint_depth (the joint term weighs the depth residual by its "
         "estimated scale)");

@@ -43,6 +43,7 @@ std::vector<TermSpec> registeredTerms(const AlignOptions& o) {
     joint.min_informative_sigma = kMinInformativeDepthSigma;
     joint.needs_depth = true;
     joint.adds_depth_points = false;
+    joint.row2_information = o.joint_depth_information;
     terms.push_back(joint);
     return terms;
   }
@@ -226,7 +227,8 @@ void AlignmentProblem::evaluate(const SE3d& T, bool frozen) {
         const std::size_t n = term.spec.term->evaluateRows(ctx_, R, t, b, chunks_.end[k], rows, b);
         term.count[k] = n;
         if (frozen && term.joint.valid())
-          term.cost[k] = bivariateCost(buf.r.data() + b, term.buf2->r.data() + b, n, whitening(term.joint),
+          term.cost[k] = bivariateCost(buf.r.data() + b, term.buf2->r.data() + b, n,
+                                       whitening(discountDepth(term.joint, term.spec.row2_information)),
                                        term.spec.scale.nu, term.spec.term_weight);
         continue;
       }
@@ -329,7 +331,7 @@ NormalEquations AlignmentProblem::linearize() {
     if (t.twoRows()) {
       if (t.total == 0) continue;
       estimateJointScale(t);
-      const Whitening W = whitening(t.joint);
+      const Whitening W = whitening(discountDepth(t.joint, t.spec.row2_information));
       const ResidualBuffer& b0 = *t.buf;
       const ResidualBuffer& b1 = *t.buf2;
       parts_.assign(static_cast<std::size_t>(chunks_.count), NormalEquations());
@@ -400,7 +402,7 @@ Eigen::Matrix<double, 6, 6> AlignmentProblem::scoreCovariance(int radius) {
       if (!t.joint.valid()) continue;
       // The score of a pair, w J^T Sigma^-1 r, as the scores of its two rows with precomputed
       // weights (residuals_joint.hpp); after an unevaluated step, at r + J delta.
-      const Whitening W = whitening(t.joint);
+      const Whitening W = whitening(discountDepth(t.joint, t.spec.row2_information));
       const std::size_t cap = t.buf->r.size();
       ws.score_i.resize(cap);
       ws.score_z.resize(cap);

@@ -4,6 +4,7 @@
 #include "densevo/optim/residuals_joint.hpp"
 
 #include "densevo/optim/accumulate.hpp"
+#include "densevo/robust/robust.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -37,62 +38,46 @@ inline void lookupTexel(const ImageView<const Texel4>& img, float x, float y, fl
 #endif
 }
 
-/// Residual pair and both Jacobian rows of q valid points (contiguous arrays, restrict: the
-/// loop vectorises). With the warped point p, dpi/dp scaled by the gradient g gives
-/// c = (g_u / p_z, g_v / p_z, -(g_u p_x + g_v p_y) / p_z^2); the photometric row has
-/// a_I = -c, the depth row a_Z = c_Z - e_z; J = [R^T a; P x R^T a] (residuals.hpp).
-void jointJacobians(int q, const float* __restrict Rm, const float* __restrict X, const float* __restrict Y,
-                    const float* __restrict Z, const float* __restrict PX, const float* __restrict PY,
-                    const float* __restrict PZ, const float* __restrict I1, const float* __restrict SI,
-                    const float* __restrict SIU, const float* __restrict SIV, const float* __restrict SZ,
-                    const float* __restrict SZU, const float* __restrict SZV, float* __restrict rI,
-                    float* const* __restrict JI, float* __restrict rZ, float* const* __restrict JZ) {
+/// One row (photometric, or depth with kDepth) of q valid points: residual and Jacobian from the
+/// warped point p, the reference point P, the sample S0 and its gradient (SU, SV) scaled by the
+/// focal lengths. With c = (g_u / p_z, g_v / p_z, -(g_u p_x + g_v p_y) / p_z^2), the
+/// photometric row has a = -c, the depth row a = c - e_z; J = [R^T a; P x R^T a]
+/// (residuals.hpp). Separate restrict pointers, so that the loop vectorises.
+template <bool kDepth>
+void rowJacobians(int q, const float* __restrict Rm, const float* __restrict X, const float* __restrict Y,
+                  const float* __restrict Z, const float* __restrict PX, const float* __restrict PY,
+                  const float* __restrict PZ, const float* __restrict I1, const float* __restrict S0,
+                  const float* __restrict SU, const float* __restrict SV, float* __restrict outr,
+                  float* __restrict j0, float* __restrict j1, float* __restrict j2, float* __restrict j3,
+                  float* __restrict j4, float* __restrict j5) {
   const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
   const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
-  float* __restrict i0 = JI[0];
-  float* __restrict i1 = JI[1];
-  float* __restrict i2 = JI[2];
-  float* __restrict i3 = JI[3];
-  float* __restrict i4 = JI[4];
-  float* __restrict i5 = JI[5];
   for (int k = 0; k < q; ++k) {
     const float iz = 1.f / PZ[k];
-    const float x = X[k], y = Y[k], z = Z[k];
-    const float gu = SIU[k], gv = SIV[k];
-    const float a0 = -gu * iz, a1 = -gv * iz, a2 = (gu * PX[k] + gv * PY[k]) * iz * iz;
+    const float gu = SU[k], gv = SV[k];
+    const float c0 = gu * iz, c1 = gv * iz, c2 = -(gu * PX[k] + gv * PY[k]) * iz * iz;
+    float a0, a1, a2;
+    if (kDepth) {
+      a0 = c0;
+      a1 = c1;
+      a2 = c2 - 1.f;
+      outr[k] = S0[k] - PZ[k];
+    } else {
+      a0 = -c0;
+      a1 = -c1;
+      a2 = -c2;
+      outr[k] = I1[k] - S0[k];
+    }
     const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
     const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
     const float b2 = r02 * a0 + r12 * a1 + r22 * a2;
-    rI[k] = I1[k] - SI[k];
-    i0[k] = b0;
-    i1[k] = b1;
-    i2[k] = b2;
-    i3[k] = y * b2 - z * b1;
-    i4[k] = z * b0 - x * b2;
-    i5[k] = x * b1 - y * b0;
-  }
-  if (!rZ) return;
-  float* __restrict z0 = JZ[0];
-  float* __restrict z1 = JZ[1];
-  float* __restrict z2 = JZ[2];
-  float* __restrict z3 = JZ[3];
-  float* __restrict z4 = JZ[4];
-  float* __restrict z5 = JZ[5];
-  for (int k = 0; k < q; ++k) {
-    const float iz = 1.f / PZ[k];
     const float x = X[k], y = Y[k], z = Z[k];
-    const float gu = SZU[k], gv = SZV[k];
-    const float a0 = gu * iz, a1 = gv * iz, a2 = -(gu * PX[k] + gv * PY[k]) * iz * iz - 1.f;
-    const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
-    const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
-    const float b2 = r02 * a0 + r12 * a1 + r22 * a2;
-    rZ[k] = SZ[k] - PZ[k];
-    z0[k] = b0;
-    z1[k] = b1;
-    z2[k] = b2;
-    z3[k] = y * b2 - z * b1;
-    z4[k] = z * b0 - x * b2;
-    z5[k] = x * b1 - y * b0;
+    j0[k] = b0;
+    j1[k] = b1;
+    j2[k] = b2;
+    j3[k] = y * b2 - z * b1;
+    j4[k] = z * b0 - x * b2;
+    j5[k] = x * b1 - y * b0;
   }
 }
 
@@ -181,16 +166,13 @@ std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const 
       CI[q] = I1[l];
       ++q;
     }
-    float* JI[6] = {o0.j[0].data() + k_out, o0.j[1].data() + k_out, o0.j[2].data() + k_out,
-                    o0.j[3].data() + k_out, o0.j[4].data() + k_out, o0.j[5].data() + k_out};
-    float* JZ[6] = {nullptr, nullptr, nullptr, nullptr, nullptr, nullptr};
-    float* rZ = nullptr;
-    if (o1) {
-      for (int a = 0; a < 6; ++a) JZ[a] = o1->j[a].data() + k_out;
-      rZ = o1->r.data() + k_out;
-    }
-    jointJacobians(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SI, SIU, SIV, SZ, SZU, SZV, o0.r.data() + k_out, JI, rZ,
-                   JZ);
+    rowJacobians<false>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SI, SIU, SIV, o0.r.data() + k_out,
+                        o0.j[0].data() + k_out, o0.j[1].data() + k_out, o0.j[2].data() + k_out,
+                        o0.j[3].data() + k_out, o0.j[4].data() + k_out, o0.j[5].data() + k_out);
+    if (o1)
+      rowJacobians<true>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SZ, SZU, SZV, o1->r.data() + k_out,
+                         o1->j[0].data() + k_out, o1->j[1].data() + k_out, o1->j[2].data() + k_out,
+                         o1->j[3].data() + k_out, o1->j[4].data() + k_out, o1->j[5].data() + k_out);
     std::int32_t* pt = o0.point.data() + k_out;
     for (int k = 0; k < q; ++k) pt[k] = static_cast<std::int32_t>(s) + idx[k];
     if (o1) std::copy_n(pt, q, o1->point.data() + k_out);
@@ -217,6 +199,13 @@ Whitening whitening(const BivariateScale& s) {
   W.c = static_cast<float>(1.0 / std::sqrt(s.zz));
   W.dof = 2;
   return W;
+}
+
+BivariateScale discountDepth(BivariateScale s, double k) {
+  if (!s.depth || k == 1.0) return s;
+  s.zz /= k;
+  s.iz /= std::sqrt(k);
+  return s;
 }
 
 void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[3]) {
@@ -267,14 +256,14 @@ double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whit
     for (int l = 0; l < L; ++l) {
       const float x = rI[i + l], y = rZ[i + l];
       const float e1 = a * x + b * y, e2 = c * y;
-      lanes[l] += std::log1p((e1 * e1 + e2 * e2) * inv_nu);
+      lanes[l] += kernels::logAtLeastOne(1.f + (e1 * e1 + e2 * e2) * inv_nu);  // vectorises
     }
   double s = 0;
   for (int l = 0; l < L; ++l) s += lanes[l];
   for (; i < n; ++i) {
     const float x = rI[i], y = rZ[i];
     const float e1 = a * x + b * y, e2 = c * y;
-    s += std::log1p((e1 * e1 + e2 * e2) * inv_nu);
+    s += kernels::logAtLeastOne(1.f + (e1 * e1 + e2 * e2) * inv_nu);
   }
   return 0.5 * (nu + W.dof) * s * term_weight;
 }

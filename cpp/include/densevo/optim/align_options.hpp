@@ -77,6 +77,11 @@ struct AlignOptions {
   /// used for its iteration); geometric_weight must then be 0.
   bool joint_depth = false;
   float joint_nu = 5.f;  ///< degrees of freedom of the bivariate t (> 0)
+  /// Factor (0, 1] on the information of the depth row after its scale is estimated: neighbouring
+  /// depth residuals of a Kinect are far from independent (structured noise, quantisation, the
+  /// colour and depth images taken at different times), so the estimated per-pixel scale
+  /// overstates what they know (see docs/accuracy.md).
+  double joint_depth_information = 1.0;
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
   // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
   Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();

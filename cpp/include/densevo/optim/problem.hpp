@@ -47,6 +47,10 @@ struct TermSpec {
   /// With needs_depth: the selection adds the depth term's points (pixels with a defined depth
   /// gradient). The joint term uses the photometric points only.
   bool adds_depth_points = true;
+  /// Two-row term: factor k on the information of row 1 (the depth row). Sigma is estimated as
+  /// the maximum-likelihood scale; the cost, weights and normal equations then use
+  /// Sigma_k = D^-1 Sigma D^-1, D = diag(1, sqrt(k)) (see AlignOptions::joint_depth_information).
+  double row2_information = 1.0;
 };
 
 /// The state of one term on the current level: its buffer, per-chunk residual counts and sums,

@@ -59,6 +59,9 @@ struct Whitening {
 /// Precondition: s.valid().
 Whitening whitening(const BivariateScale& s);
 
+/// Sigma with the information of the depth row scaled by k (> 0): zz / k, iz / sqrt(k).
+BivariateScale discountDepth(BivariateScale s, double k);
+
 /// Sums over n pairs of w_i r_i r_i^T at the whitening W (w_i = (nu + dof) / (nu + |e_i|^2)):
 /// out = (sum w r_I^2, sum w r_I r_Z, sum w r_Z^2).
 void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[3]);
