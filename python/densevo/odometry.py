@@ -144,6 +144,22 @@ def differential_entropy(covariance: np.ndarray) -> float:
     return 0.5 * (n * (1.0 + math.log(2.0 * math.pi)) + float(logdet))
 
 
+def _nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation block replaced by the nearest rotation (SVD projection).
+
+    A prediction is a product of poses, ``T_last T_last_prev^-1``, and its rounding error is
+    about three times that of its factors; predictions of predictions (frames that fail in a
+    row) would grow it geometrically until the pose is no longer a rotation at all (the
+    trajectory writer rejects it). Projected, every predicted pose is a rotation to rounding.
+    """
+    out = np.array(T, dtype=np.float64, copy=True)
+    U, _, Vt = np.linalg.svd(out[:3, :3])
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    out[:3, :3] = U @ D @ Vt
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def _inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid motion, ``[R^T, -R^T t]`` (exact transpose, no general inversion)."""
     out = np.eye(4)
@@ -273,7 +289,7 @@ class Odometry:
         """Predicted ``T_world_cam`` of the next frame (None before the first frame)."""
         if self._T_world_last is None:
             return None
-        return self._T_world_last @ _inverse(self._velocity())
+        return _nearest_rigid(self._T_world_last @ _inverse(self._velocity()))
 
     # -- tracking --------------------------------------------------------------------------------
 
@@ -304,7 +320,7 @@ class Odometry:
 
         keyframe_mode = self._options.mode == "keyframe"
         velocity = self._velocity()
-        T_world_pred = self._T_world_last @ _inverse(velocity)
+        T_world_pred = _nearest_rigid(self._T_world_last @ _inverse(velocity))
         if keyframe_mode or self._ref_index != self._last_index:
             # The reference is not the last frame (a keyframe, or the last good frame before
             # failed ones). T_cur_kf predicted = T_cur_last * T_last_kf.

@@ -291,6 +291,39 @@ def test_failed_frame_in_keyframe_mode_keeps_the_keyframe(synth_seq, synth_dir):
     assert odo.failures == 1
 
 
+def test_joint_depth_term_runs_and_stays_accurate(synth_seq, synth_dir):
+    options = OdometryOptions.from_dict({"align": {"joint_depth": True,
+                                                   "joint_depth_information": 0.1}})
+    assert options.align.joint_depth and options.align.joint_depth_information == 0.1
+    run = run_sequence(synth_seq, options, max_frames=10, camera=camera_of(synth_dir))
+    assert all(r.ok for r in run.results)
+    assert ate(synth_seq.groundtruth, run.trajectory).rmse < 0.005
+
+
+def test_joint_depth_term_rejects_a_geometric_weight(synth_seq, synth_dir):
+    cam = camera_of(synth_dir)
+    odo = Odometry(cam)
+    frame = odo.make_frame(*synth_seq.read_frame(0))
+    options = densevo.AlignOptions()
+    options.joint_depth = True
+    options.geometric_weight = 0.1
+    with pytest.raises(ValueError, match="geometric_weight"):
+        densevo.align(frame, frame, options)
+
+
+def test_failed_frames_in_a_row_keep_rotations(synth_seq, synth_dir):
+    # Predictions of predictions (frames failing in a row) stay rigid motions: the writer
+    # rejects a pose whose rotation block is not a rotation.
+    cam = camera_of(synth_dir)
+    odo = Odometry(cam)
+    for i in range(40):
+        rgb, depth = synth_seq.read_frame(min(i, 3))
+        r = odo.track(np.zeros_like(rgb) if i >= 3 else rgb, depth, float(i))
+        R = r.T_world_cam[:3, :3]
+        assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12 and np.linalg.det(R) > 0
+    assert odo.failures == 37 and odo.reference_index == 2
+
+
 def test_motion_prior_option_runs_and_stays_accurate(synth_seq, synth_dir):
     run = run_sequence(synth_seq, OdometryOptions(use_prior=True), max_frames=10,
                        camera=camera_of(synth_dir))
