@@ -313,3 +313,18 @@ TEST(JointTerm, BothRowsEnterTheNormalEquations) {
   // The joint term's points are the photometric ones (no depth points are added).
   EXPECT_EQ(joint.points().size(), photo.points().size());
 }
+
+TEST(JointTerm, DepthPointsOptionAddsTheDepthTermsPoints) {
+  Pair p;
+  AlignOptions joint;
+  joint.joint_depth = true;
+  joint.joint_depth_points = true;
+  AlignOptions separate;
+  separate.geometric_weight = 0.1;
+  AlignmentProblem a(*p.ref, *p.cur, joint);
+  AlignmentProblem b(*p.ref, *p.cur, separate);
+  AlignmentProblem c(*p.ref, *p.cur, AlignOptions());
+  for (AlignmentProblem* m : {&a, &b, &c}) m->setLevel(1);
+  EXPECT_EQ(a.points().size(), b.points().size());
+  EXPECT_GT(a.points().size(), c.points().size());
+}

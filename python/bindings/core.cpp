@@ -410,6 +410,8 @@ NB_MODULE(_core, m) {
               "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "
               "Student-t over (r_I, r_Z) with a jointly estimated 2x2 scale, instead of geometric_weight.")
       .def_rw("joint_nu", &AlignOptions::joint_nu, "Degrees of freedom of the joint term's bivariate t.")
+      .def_rw("joint_depth_points", &AlignOptions::joint_depth_points,
+              "The joint term also evaluates the depth term's points (pixels with a depth gradient).")
       .def_rw("joint_depth_information", &AlignOptions::joint_depth_information,
               "Factor in (0, 1] on the information of the joint term's depth row after its scale is "
               "estimated (spatially correlated depth errors).")

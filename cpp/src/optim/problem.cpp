@@ -42,7 +42,7 @@ std::vector<TermSpec> registeredTerms(const AlignOptions& o) {
     joint.scale.nu = o.joint_nu;
     joint.min_informative_sigma = kMinInformativeDepthSigma;
     joint.needs_depth = true;
-    joint.adds_depth_points = false;
+    joint.adds_depth_points = o.joint_depth_points;
     joint.row2_information = o.joint_depth_information;
     terms.push_back(joint);
     return terms;

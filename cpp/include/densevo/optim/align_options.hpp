@@ -82,6 +82,9 @@ struct AlignOptions {
   /// colour and depth images taken at different times), so the estimated per-pixel scale
   /// overstates what they know (see docs/accuracy.md).
   double joint_depth_information = 1.0;
+  /// The joint term also evaluates the depth term's points (every pixel of even (u, v) with a
+  /// defined depth gradient), which carry the geometry of weakly textured surfaces; slower.
+  bool joint_depth_points = false;
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
   // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
   Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();
