@@ -11,7 +11,9 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 option(DENSEVO_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DENSEVO_BUILD_PYTHON "Build the nanobind extension densevo._core" OFF)
-set(DENSEVO_MARCH "x86-64-v3" CACHE STRING "-march= value for the core (x86-64-v3 = AVX2+FMA); empty for the compiler default, native for this machine")
+set(DENSEVO_MARCH "" CACHE STRING "-march= value for the whole core: empty (default) for the compiler's baseline (plain x86-64, with the AVX2/FMA kernels chosen at run time), native for a build that runs on this machine only")
+option(DENSEVO_SIMD "Build the AVX2/FMA kernels (*_avx2.cpp, x86-64 with GCC or Clang), chosen at run time" ON)
+set(DENSEVO_GTEST_SOURCE_DIR "" CACHE PATH "GoogleTest sources to build with the tests (e.g. /usr/src/googletest in a cross build) instead of an installed GoogleTest")
 option(DENSEVO_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 # --- Python (needed to locate the cmeel-eigen wheel, and for the extension) ---------------
@@ -38,9 +40,19 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_G
   # GCC 12 reports false -Warray-bounds positives on Eigen's vectorised loads of 3-vectors.
   list(APPEND DENSEVO_WARNINGS -Wno-array-bounds)
 endif()
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # optim/align.cpp's 32-byte vector types (GCC vector extensions) in functions of one
+  # translation unit: the note that their ABI differs with and without AVX concerns calls across
+  # translation units built with different flags, which they never are.
+  list(APPEND DENSEVO_WARNINGS -Wno-psabi)
+endif()
 set(DENSEVO_OPT)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  list(APPEND DENSEVO_OPT -fno-math-errno)
+  # -ffp-contract=off: no multiply-add fused behind the code's back, so that the results do not
+  # depend on -march (GCC fuses by default wherever FMA is available, aarch64 included) and the
+  # kernels documented as bit-identical to their scalar rules are so in every build; kernels
+  # that want FMA say so (simd::fmadd).
+  list(APPEND DENSEVO_OPT -fno-math-errno -ffp-contract=off)
   if(DENSEVO_MARCH)
     include(CheckCXXCompilerFlag)
     check_cxx_compiler_flag("-march=${DENSEVO_MARCH}" DENSEVO_HAS_MARCH)
@@ -56,15 +68,47 @@ endif()
 
 # --- Core library ---------------------------------------------------------------------------
 file(GLOB_RECURSE DENSEVO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/*.cpp)
+# The AVX2/FMA kernels: translation units of their own, compiled with -mavx2 -mfma and called
+# only on CPUs that have them (cpp/include/densevo/simd/dispatch.hpp).
+set(DENSEVO_AVX2_SOURCES ${DENSEVO_SOURCES})
+list(FILTER DENSEVO_AVX2_SOURCES INCLUDE REGEX "_avx2\\.cpp$")
+list(FILTER DENSEVO_SOURCES EXCLUDE REGEX "_avx2\\.cpp$")
+set(DENSEVO_SIMD_AVX2 OFF)
+if(DENSEVO_SIMD AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64|x64)$" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang"
+   AND DENSEVO_AVX2_SOURCES)
+  set(DENSEVO_SIMD_AVX2 ON)
+endif()
+message(STATUS "densevo: -march=${DENSEVO_MARCH} (empty: compiler default), AVX2 kernels: ${DENSEVO_SIMD_AVX2}")
+
 add_library(densevo_core STATIC ${DENSEVO_SOURCES})
+if(DENSEVO_SIMD_AVX2)
+  # Only the project's own headers: the kernels include the SIMD header and C headers, never
+  # Eigen or the C++ library, whose inline functions would be compiled for AVX2 here.
+  add_library(densevo_avx2 OBJECT ${DENSEVO_AVX2_SOURCES})
+  target_include_directories(densevo_avx2 PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
+  target_compile_options(densevo_avx2 PRIVATE ${DENSEVO_WARNINGS} ${DENSEVO_OPT} -mavx2 -mfma)
+  target_sources(densevo_core PRIVATE $<TARGET_OBJECTS:densevo_avx2>)
+  target_compile_definitions(densevo_core PRIVATE DENSEVO_SIMD_AVX2=1)
+endif()
 target_include_directories(densevo_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(densevo_core PUBLIC Eigen3::Eigen Threads::Threads)
 target_compile_options(densevo_core PRIVATE ${DENSEVO_WARNINGS} ${DENSEVO_OPT})
 target_compile_definitions(densevo_core PUBLIC EIGEN_MPL2_ONLY)
+set_property(SOURCE ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/simd/dispatch.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+             "DENSEVO_BUILD_MARCH=\"${DENSEVO_MARCH}\"")
 
 # --- C++ tests ----------------------------------------------------------------------------
 if(DENSEVO_BUILD_TESTS)
-  find_package(GTest REQUIRED)
+  if(DENSEVO_GTEST_SOURCE_DIR)
+    set(BUILD_GMOCK OFF CACHE BOOL "" FORCE)
+    set(INSTALL_GTEST OFF CACHE BOOL "" FORCE)
+    add_subdirectory(${DENSEVO_GTEST_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/googletest EXCLUDE_FROM_ALL)
+    if(NOT TARGET GTest::gtest_main)
+      add_library(GTest::gtest_main ALIAS gtest_main)
+    endif()
+  else()
+    find_package(GTest REQUIRED)
+  endif()
   enable_testing()
   include(GoogleTest)
   file(GLOB DENSEVO_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/tests/test_*.cpp)
@@ -73,8 +117,21 @@ if(DENSEVO_BUILD_TESTS)
     add_executable(${test_name} ${test_src})
     target_link_libraries(${test_name} PRIVATE densevo_core GTest::gtest_main)
     target_compile_options(${test_name} PRIVATE ${DENSEVO_WARNINGS} ${DENSEVO_OPT})
-    gtest_discover_tests(${test_name} DISCOVERY_TIMEOUT 60)
+    if(CMAKE_CROSSCOMPILING)
+      # One test per executable, run through CMAKE_CROSSCOMPILING_EMULATOR (listing the cases
+      # at build time would run every executable under the emulator).
+      add_test(NAME ${test_name} COMMAND ${test_name})
+    else()
+      gtest_discover_tests(${test_name} DISCOVERY_TIMEOUT 60)
+    endif()
   endforeach()
+  if(DENSEVO_SIMD_AVX2)
+    # The AVX2 objects must define no weak (COMDAT) symbol: the linker may keep any copy of
+    # one for the whole program, and an AVX2 copy would fault on an older CPU.
+    add_test(NAME simd_avx2_objects_define_no_weak_symbols
+             COMMAND ${CMAKE_COMMAND} "-DNM=${CMAKE_NM}" "-DOBJECTS=$<TARGET_OBJECTS:densevo_avx2>"
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/scripts/check_avx2_objects.cmake)
+  endif()
   file(GLOB DENSEVO_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/cpp/*.cpp)
   foreach(bench_src ${DENSEVO_BENCH_SOURCES})
     get_filename_component(bench_name ${bench_src} NAME_WE)

@@ -1,6 +1,8 @@
 #include "densevo/image/pyramid.hpp"
 
 #include "densevo/optim/thread_pool.hpp"
+#include "densevo/simd/dispatch.hpp"
+#include "pyramid_kernels.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -12,11 +14,6 @@
 #include <string>
 #include <type_traits>
 #include <vector>
-
-#if defined(__AVX2__)
-#include <immintrin.h>
-#define DENSEVO_AVX2_PASSES 1
-#endif
 
 namespace densevo {
 
@@ -122,66 +119,15 @@ inline float undistortIntensityPixel(const ImageView<const float>& raw, const Un
   return raw(x, y);
 }
 
-#if DENSEVO_AVX2_PASSES
-/// AVX2 versions of the two pixel functions above for 8 pixels at a time, with the same
-/// operations in the same order (no fused multiply-add), so that the results are
-/// bit-identical to the scalar ones. They start at column u and stop at a group of 8 with a
-/// pixel outside the raw image (such pixels lie in runs at the row ends) or at the row's last
-/// 7 pixels, and return where they stopped; the caller does one pixel with the scalar code and
-/// tries again.
-inline __m256 lerp8(__m256 a, __m256 b, __m256 t) { return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a))); }
-
-int undistortIntensity8(const ImageView<const float>& raw, const UndistortMap& map, std::size_t row, int u,
-                        int width, float* dst) {
-  const std::int32_t* base = map.base.data() + row;
-  const float* ax = map.ax.data() + row;
-  const float* ay = map.ay.data() + row;
-  const float* p = raw.data;
-  const std::ptrdiff_t stride = raw.stride;
-  for (; u + 8 <= width; u += 8) {
-    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(base + u));
-    if (_mm256_movemask_ps(_mm256_castsi256_ps(b)) != 0) break;  // a negative index
-    const __m256 fx = _mm256_loadu_ps(ax + u), fy = _mm256_loadu_ps(ay + u);
-    const __m256 p00 = _mm256_i32gather_ps(p, b, 4);
-    const __m256 p01 = _mm256_i32gather_ps(p + 1, b, 4);
-    const __m256 p10 = _mm256_i32gather_ps(p + stride, b, 4);
-    const __m256 p11 = _mm256_i32gather_ps(p + stride + 1, b, 4);
-    const __m256 top = lerp8(p00, p01, fx);
-    const __m256 bot = lerp8(p10, p11, fx);
-    _mm256_storeu_ps(dst + u, lerp8(top, bot, fy));
-  }
-  return u;
-}
-
-int undistortDepth8(const FloatDepthSource& src, const std::int32_t* base, const float* ax, const float* ay, int u,
-                    int width, float* dst, std::size_t& valid) {
-  const float* p = src.data;
-  const std::ptrdiff_t stride = src.stride;
-  const __m256 tol = _mm256_set1_ps(0.02f), half = _mm256_set1_ps(0.5f);
-  for (; u + 8 <= width; u += 8) {
-    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(base + u));
-    if (_mm256_movemask_ps(_mm256_castsi256_ps(b)) != 0) break;
-    const __m256 fx = _mm256_loadu_ps(ax + u), fy = _mm256_loadu_ps(ay + u);
-    const __m256 a = _mm256_i32gather_ps(p, b, 4);
-    const __m256 bb = _mm256_i32gather_ps(p + 1, b, 4);
-    const __m256 c = _mm256_i32gather_ps(p + stride, b, 4);
-    const __m256 d = _mm256_i32gather_ps(p + stride + 1, b, 4);
-    // With all four valid (ordered) min and max have no NaN to disagree about.
-    const __m256 lo = _mm256_min_ps(_mm256_min_ps(a, bb), _mm256_min_ps(c, d));
-    const __m256 hi = _mm256_max_ps(_mm256_max_ps(a, bb), _mm256_max_ps(c, d));
-    const __m256 all_valid = _mm256_and_ps(_mm256_cmp_ps(a, bb, _CMP_ORD_Q), _mm256_cmp_ps(c, d, _CMP_ORD_Q));
-    const __m256 close = _mm256_cmp_ps(_mm256_sub_ps(hi, lo), _mm256_mul_ps(tol, lo), _CMP_LE_OQ);
-    const __m256 smooth = _mm256_and_ps(all_valid, close);
-    const __m256 interp = lerp8(lerp8(a, bb, fx), lerp8(c, d, fx), fy);
-    const __m256 right = _mm256_cmp_ps(fx, half, _CMP_GE_OQ), lower = _mm256_cmp_ps(fy, half, _CMP_GE_OQ);
-    const __m256 nearest = _mm256_blendv_ps(_mm256_blendv_ps(a, bb, right), _mm256_blendv_ps(c, d, right), lower);
-    const __m256 z = _mm256_blendv_ps(nearest, interp, smooth);
-    _mm256_storeu_ps(dst + u, z);
-    valid += static_cast<std::size_t>(__builtin_popcount(_mm256_movemask_ps(_mm256_cmp_ps(z, z, _CMP_ORD_Q))));
-  }
-  return u;
-}
-#endif
+// The AVX2 versions of the two pixel functions above, 8 pixels at a time with the same
+// operations in the same order (pyramid_avx2.cpp). They start at column u and stop at a group
+// of 8 with a pixel outside the raw image (such pixels lie in runs at the row ends) or at the
+// row's last 7 pixels, and return where they stopped; the caller does one pixel with the scalar
+// code and tries again. The generic path is the scalar code alone.
+const simd::Kernel<kernels::UndistortIntensityRowFn> kUndistortIntensityRow{
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortIntensityRow)};
+const simd::Kernel<kernels::UndistortDepthRowFn> kUndistortDepthRow{
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortDepthRow)};
 
 /// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
 /// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
@@ -195,16 +141,19 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
   const float xmax = static_cast<float>(raw.width - 1) - 1e-3f;
   const float ymax = static_cast<float>(raw.height - 1) - 1e-3f;
   std::size_t valid = 0;
+  const kernels::UndistortIntensityRowFn intensity8 = kUndistortIntensityRow.get();
+  const kernels::UndistortDepthRowFn depth8 = std::is_same_v<Src, FloatDepthSource> ? kUndistortDepthRow.get() : nullptr;
   for (int v = v0; v < v1; ++v) {
     const std::size_t row = static_cast<std::size_t>(v) * map.width;
     const int width = map.width;
     if (intensity) {
       float* dst = intensity->row(v);
       for (int u = 0; u < width; ++u) {
-#if DENSEVO_AVX2_PASSES
-        u = undistortIntensity8(raw, map, row, u, width, dst);
-        if (u == width) break;
-#endif
+        if (intensity8) {
+          u = intensity8(raw.data, raw.stride, map.base.data() + row, map.ax.data() + row, map.ay.data() + row, u,
+                         width, dst);
+          if (u == width) break;
+        }
         dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
       }
     }
@@ -215,12 +164,12 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
       const float* ay = map.ay.data() + row;
       std::size_t n = 0;
       for (int u = 0; u < width; ++u) {
-#if DENSEVO_AVX2_PASSES
         if constexpr (std::is_same_v<Src, FloatDepthSource>) {
-          u = undistortDepth8(src, base, ax, ay, u, width, dst, n);
-          if (u == width) break;
+          if (depth8) {
+            u = depth8(src.data, src.stride, base, ax, ay, u, width, dst, &n);
+            if (u == width) break;
+          }
         }
-#endif
         // Outside the raw image -> missing (outside pixels come in runs: predictable).
         const float z = base[u] >= 0 ? undistortDepthPixel(src, base[u], ax[u], ay[u]) : kNaN;
         dst[u] = z;
@@ -506,42 +455,15 @@ Image<float> downsampleIntensity(const ImageView<const float>& in, int threads) 
 
 namespace {
 
+/// AVX2: 8 outputs per step with the scalar code's operations in its order (bit-identical).
+const simd::Kernel<kernels::DownsampleDepthRowFn> kDownsampleDepthRow{
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleDepthRow)};
+
 /// One output row of downsampleDepth from input rows r0, r1. Restrict pointers and selects
 /// only, so that the loop vectorises.
 void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
   int x = 0;
-#if DENSEVO_AVX2_PASSES
-  // 8 outputs per step with the scalar code's operations in its order (bit-identical): the
-  // minimum as `s < zmin ? s : zmin` is exactly vminps(s, zmin), excluded samples add +0.
-  const __m256 inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
-  const __m256 factor = _mm256_set1_ps(1.03f), nan = _mm256_set1_ps(kNaN);
-  auto split = [](const float* p, __m256& even, __m256& odd) {
-    const __m256 a = _mm256_loadu_ps(p), b = _mm256_loadu_ps(p + 8);
-    even = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0x88)), 0xD8));
-    odd = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0xDD)), 0xD8));
-  };
-  for (; x + 8 <= w; x += 8) {
-    __m256 s0, s1, s2, s3;
-    split(r0 + 2 * x, s0, s1);
-    split(r1 + 2 * x, s2, s3);
-    __m256 zmin = _mm256_min_ps(s0, inf);
-    zmin = _mm256_min_ps(s1, zmin);
-    zmin = _mm256_min_ps(s2, zmin);
-    zmin = _mm256_min_ps(s3, zmin);
-    const __m256 limit = _mm256_mul_ps(factor, zmin);
-    const __m256 t0 = _mm256_cmp_ps(s0, limit, _CMP_LE_OQ), t1 = _mm256_cmp_ps(s1, limit, _CMP_LE_OQ);
-    const __m256 t2 = _mm256_cmp_ps(s2, limit, _CMP_LE_OQ), t3 = _mm256_cmp_ps(s3, limit, _CMP_LE_OQ);
-    const __m256 sum = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_and_ps(t0, s0), _mm256_and_ps(t1, s1)),
-                                                   _mm256_and_ps(t2, s2)),
-                                     _mm256_and_ps(t3, s3));
-    // Each true mask is -1 as an integer.
-    const __m256i neg_n = _mm256_add_epi32(_mm256_add_epi32(_mm256_castps_si256(t0), _mm256_castps_si256(t1)),
-                                           _mm256_add_epi32(_mm256_castps_si256(t2), _mm256_castps_si256(t3)));
-    const __m256i n = _mm256_sub_epi32(_mm256_setzero_si256(), neg_n);
-    const __m256 any = _mm256_castsi256_ps(_mm256_cmpgt_epi32(n, _mm256_setzero_si256()));
-    _mm256_storeu_ps(dst + x, _mm256_blendv_ps(nan, _mm256_div_ps(sum, _mm256_cvtepi32_ps(n)), any));
-  }
-#endif
+  if (const kernels::DownsampleDepthRowFn depth8 = kDownsampleDepthRow.get()) x = depth8(r0, r1, dst, w);
   for (; x < w; ++x) {
     const float s0 = r0[2 * x], s1 = r0[2 * x + 1], s2 = r1[2 * x], s3 = r1[2 * x + 1];
     float zmin = std::numeric_limits<float>::infinity();

@@ -1,10 +1,8 @@
 #include "densevo/odometry/frame.hpp"
 
 #include "densevo/optim/thread_pool.hpp"
-
-#if defined(__AVX2__)
-#include <immintrin.h>
-#endif
+#include "densevo/simd/dispatch.hpp"
+#include "frame_kernels.hpp"
 
 #include <algorithm>
 #include <array>
@@ -191,28 +189,10 @@ int markRow(const float* __restrict ir, const float* __restrict iu, const float*
   return n;
 }
 
-/// Output arrays of pass 2 of selectReferencePoints.
-struct PointWriter {
-  float *x, *y, *z, *intensity;
-  std::int32_t *u, *v;
-};
+using PointWriter = kernels::PointArrays;
 
-#if defined(__AVX2__)
-/// For each 8-bit mask, the lane numbers of its set bits in increasing order, one per byte
-/// (the unused bytes 0): the permutation that left-packs those lanes.
-constexpr std::array<std::uint64_t, 256> packTable() {
-  std::array<std::uint64_t, 256> t{};
-  for (int m = 0; m < 256; ++m) {
-    std::uint64_t packed = 0;
-    int k = 0;
-    for (int lane = 0; lane < 8; ++lane)
-      if (m & (1 << lane)) packed |= static_cast<std::uint64_t>(lane) << (8 * k++);
-    t[static_cast<std::size_t>(m)] = packed;
-  }
-  return t;
-}
-constexpr std::array<std::uint64_t, 256> kPackTable = packTable();
-#endif
+/// Eight pixels at a time with AVX2 (frame_avx2.cpp); the generic path is the scalar loop.
+const simd::Kernel<kernels::PackRowFn> kPackRow{nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::packRow)};
 
 /// Pass 2 on one row: appends the pixels u in [1, w-1) with mask[u] set as points at out[n..],
 /// returns the new n. Writes stay below end (the first point of the next row range, which
@@ -222,38 +202,7 @@ std::size_t packRow(const float* __restrict ir, const float* __restrict zr, cons
                     std::size_t end) {
   const float yv = (static_cast<float>(v) - cy) * ify;
   int u = 1;
-#if defined(__AVX2__)
-  // Eight pixels at a time, left-packed: the lane numbers of the selected pixels (a table
-  // lookup on the mask bits) permute every output vector, which is stored whole at n; the
-  // lanes past the selected ones are overwritten by the next store. Same arithmetic as the
-  // scalar loop below, so the points are bit for bit the same, without its mispredicted
-  // branch per pixel.
-  const __m256 vcx = _mm256_set1_ps(cx), vifx = _mm256_set1_ps(ifx), vyv = _mm256_set1_ps(yv);
-  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  const __m256i vv = _mm256_set1_epi32(v);
-  for (; u + 8 <= w - 1 && n + 8 <= end; u += 8) {
-    std::int64_t bytes;
-    std::memcpy(&bytes, mask + u, 8);
-    const __m128i set = _mm_cmpgt_epi8(_mm_cvtsi64_si128(bytes), _mm_setzero_si128());
-    const unsigned bits = static_cast<unsigned>(_mm_movemask_epi8(set)) & 0xFFu;
-    if (bits == 0) continue;
-    const std::uint64_t picked = kPackTable[bits];
-    const __m256i perm = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(static_cast<long long>(picked)));
-    const __m256i uu = _mm256_add_epi32(_mm256_set1_epi32(u), lane);
-    const __m256 z = _mm256_loadu_ps(zr + u);
-    const __m256 x = _mm256_mul_ps(_mm256_mul_ps(_mm256_sub_ps(_mm256_cvtepi32_ps(uu), vcx), vifx), z);
-    const __m256 y = _mm256_mul_ps(vyv, z);
-    _mm256_storeu_ps(out.x + n, _mm256_permutevar8x32_ps(x, perm));
-    _mm256_storeu_ps(out.y + n, _mm256_permutevar8x32_ps(y, perm));
-    _mm256_storeu_ps(out.z + n, _mm256_permutevar8x32_ps(z, perm));
-    _mm256_storeu_ps(out.intensity + n, _mm256_permutevar8x32_ps(_mm256_loadu_ps(ir + u), perm));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.u + n), _mm256_permutevar8x32_epi32(uu, perm));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.v + n), vv);
-    n += static_cast<std::size_t>(__builtin_popcount(bits));
-  }
-#else
-  (void)end;
-#endif
+  if (const kernels::PackRowFn pack8 = kPackRow.get()) u = pack8(ir, zr, mask, u, w, v, ifx, cx, yv, &out, &n, end);
   for (; u < w - 1; ++u) {
     if (!mask[u]) continue;
     const float z = zr[u];

@@ -4,10 +4,8 @@
 #include <cmath>
 #include <cstring>
 
-#if defined(__AVX2__) && defined(__FMA__)
-#include <immintrin.h>
-#define DENSEVO_AVX2_LOOKUP 1
-#endif
+#include "densevo/simd/dispatch.hpp"
+#include "residuals_kernels.hpp"
 
 namespace densevo {
 
@@ -20,27 +18,33 @@ void ResidualBuffer::move(std::size_t to, std::size_t from, std::size_t n) {
 
 namespace {
 
-/// Bilinear lookup of the four channels of a Texel4 image at (x, y), inside the image. With AVX2
-/// the two texels of a row are one 32-byte load, so a lookup is two loads, two multiply-adds
-/// and one add of the halves; otherwise interpolateBilinear4.
-inline void lookup4(const ImageView<const Texel4>& img, float x, float y, float* out) {
-#if DENSEVO_AVX2_LOOKUP
-  const int x0 = static_cast<int>(x);
-  const int y0 = static_cast<int>(y);
-  const float ax = x - static_cast<float>(x0);
-  const float ay = y - static_cast<float>(y0);
-  const float* r0 = img.row(y0)[x0].c;
-  const float* r1 = r0 + 4 * img.stride;
-  const __m128 one_ax = _mm_set1_ps(1.f - ax), vax = _mm_set1_ps(ax);
-  const __m256 wx = _mm256_insertf128_ps(_mm256_castps128_ps256(one_ax), vax, 1);
-  const __m256 top = _mm256_mul_ps(_mm256_loadu_ps(r0), wx);   // (1-ax) T00 | ax T01
-  const __m256 bot = _mm256_mul_ps(_mm256_loadu_ps(r1), wx);   // (1-ax) T10 | ax T11
-  const __m256 mix = _mm256_fmadd_ps(_mm256_sub_ps(bot, top), _mm256_set1_ps(ay), top);
-  _mm_storeu_ps(out, _mm_add_ps(_mm256_castps256_ps128(mix), _mm256_extractf128_ps(mix, 1)));
-#else
-  interpolateBilinear4(img, x, y, out);
-#endif
+/// The generic lookups of residuals_kernels.hpp: the AVX2 kernel's operations lane by lane,
+/// without the fused multiply-add.
+void sampleTexelsGeneric(const float* texels, std::ptrdiff_t stride, const float* U, const float* V, const int* idx,
+                         int m, float fx, float fy, float* S0, float* SU, float* SV) {
+  for (int k = 0; k < m; ++k) {
+    const int i = idx ? idx[k] : k;
+    const float x = U[i], y = V[i];
+    const int x0 = static_cast<int>(x);
+    const int y0 = static_cast<int>(y);
+    const float ax = x - static_cast<float>(x0);
+    const float ay = y - static_cast<float>(y0);
+    const float* r0 = texels + 4 * (static_cast<std::ptrdiff_t>(y0) * stride + x0);
+    const float* r1 = r0 + 4 * stride;
+    const float wx[8] = {1.f - ax, 1.f - ax, 1.f - ax, 1.f - ax, ax, ax, ax, ax};
+    float mix[8];
+    for (int c = 0; c < 8; ++c) {
+      const float top = r0[c] * wx[c], bot = r1[c] * wx[c];
+      mix[c] = (bot - top) * ay + top;
+    }
+    S0[k] = mix[0] + mix[4];
+    SU[k] = (mix[1] + mix[5]) * fx;
+    SV[k] = (mix[2] + mix[6]) * fy;
+  }
 }
+
+const simd::Kernel<kernels::SampleTexelsFn> kSampleTexels{&sampleTexelsGeneric,
+                                                          DENSEVO_AVX2_KERNEL(kernels::avx2::sampleTexels)};
 
 /// The shared evaluation of both terms, in blocks of kBlock reference points:
 ///  A. warp every point, p = R P + t, and its pixel (u, v) -- straight-line code over the
@@ -98,6 +102,8 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
   constexpr int kBlock = 128;
   const ReferencePoints& ref = *c.ref;
   const ImageView<const Texel4> img = (kDepth ? c.cur_depth : c.cur_intensity)->view();
+  const float* texels = img.data ? img.data->c : nullptr;
+  const kernels::SampleTexelsFn sample = kSampleTexels.get();
   const float umax = static_cast<float>(img.width - 2), vmax = static_cast<float>(img.height - 2);
   const float r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1), r12 = R(1, 2);
   const float r20 = R(2, 0), r21 = R(2, 1), r22 = R(2, 2);
@@ -143,13 +149,7 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
     if (!kDepth && m == n) {
       // Every point of the block projects inside (the common case): the photometric lookups
       // cannot fail, so phase C reads the block's own arrays and nothing is copied.
-      for (int l = 0; l < n; ++l) {
-        alignas(16) float smp[4];
-        lookup4(img, U[l], V[l], smp);
-        S0[l] = smp[0];
-        SU[l] = smp[1] * fx;
-        SV[l] = smp[2] * fy;
-      }
+      sample(texels, img.stride, U, V, nullptr, n, fx, fy, S0, SU, SV);
       jacobianPhase<kDepth>(n, Rm, X, Y, Z, PX, PY, PZ, I1, S0, SU, SV, out.r.data() + k_out,
                             out.j[0].data() + k_out, out.j[1].data() + k_out, out.j[2].data() + k_out,
                             out.j[3].data() + k_out, out.j[4].data() + k_out, out.j[5].data() + k_out);
@@ -158,17 +158,17 @@ std::size_t evaluateBlocked(const LevelContext& c, const Eigen::Matrix3f& R, con
       k_out += n;
       continue;
     }
-    // B. lookups (gathers).
+    // B. lookups (gathers), then the valid ones (for the depth term: finite samples) moved to
+    //    the front, with their reference and warped points.
+    sample(texels, img.stride, U, V, idx, m, fx, fy, S0, SU, SV);
     int q = 0;
     for (int k = 0; k < m; ++k) {
       const int l = idx[k];
-      alignas(16) float smp[4];
-      lookup4(img, U[l], V[l], smp);
-      if (kDepth && !(std::isfinite(smp[0]) && std::isfinite(smp[1]) && std::isfinite(smp[2]))) continue;
+      if (kDepth && !(std::isfinite(S0[k]) && std::isfinite(SU[k]) && std::isfinite(SV[k]))) continue;
       idx[q] = l;
-      S0[q] = smp[0];
-      SU[q] = smp[1] * fx;
-      SV[q] = smp[2] * fy;
+      S0[q] = S0[k];
+      SU[q] = SU[k];
+      SV[q] = SV[k];
       CX[q] = X[l];
       CY[q] = Y[l];
       CZ[q] = Z[l];

@@ -1,0 +1,32 @@
+/// @file frame_kernels.hpp
+/// Signature of the dispatched kernel of frame.cpp (raw pointers and C types only: included by
+/// frame_avx2.cpp, see simd/simd.hpp).
+#pragma once
+
+#include <stddef.h>
+#include <stdint.h>
+
+namespace densevo {
+namespace kernels {
+
+/// Output arrays of pass 2 of selectReferencePoints (one entry per point).
+struct PointArrays {
+  float *x, *y, *z, *intensity;
+  int32_t *u, *v;
+};
+
+/// Pass 2 of selectReferencePoints on row v from column u on, 8 pixels at a time: appends the
+/// pixels with mask[u] set as points at out[*n..] (x = (u - cx) ifx z, y = yv z), left-packed,
+/// while a whole group fits below `end` and before column w - 1; writes the 8 entries from *n
+/// on (those past the selected ones are overwritten by the next store or lie below `end`).
+/// Returns the column where it stopped and advances *n; bit-identical to the scalar loop.
+using PackRowFn = int (*)(const float* ir, const float* zr, const uint8_t* mask, int u, int w, int v, float ifx,
+                          float cx, float yv, const PointArrays* out, size_t* n, size_t end);
+
+namespace avx2 {
+int packRow(const float* ir, const float* zr, const uint8_t* mask, int u, int w, int v, float ifx, float cx,
+            float yv, const PointArrays* out, size_t* n, size_t end);
+}  // namespace avx2
+
+}  // namespace kernels
+}  // namespace densevo

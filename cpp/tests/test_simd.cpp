@@ -1,0 +1,315 @@
+// Run-time kernel dispatch: the choice itself, and the AVX2/FMA kernels against the generic
+// ones on the same frames (bit-identical where the kernels are documented to be, within float
+// rounding for the texel lookups, within 1e-6 in the pose of an alignment).
+#include "densevo/simd/dispatch.hpp"
+
+#include "densevo/optim/align.hpp"
+#include "densevo/optim/residuals.hpp"
+
+#include "test_scene.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <functional>
+#include <stdexcept>
+#include <vector>
+
+using namespace densevo;
+using simd::KernelSet;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+
+namespace {
+
+/// Runs f with the given kernels and restores the automatic choice afterwards.
+template <class F>
+auto withKernels(KernelSet set, F&& f) {
+  simd::setKernels(set);
+  struct Restore {
+    ~Restore() { simd::setKernels("auto"); }
+  } restore;
+  return f();
+}
+
+#define SKIP_WITHOUT_AVX2()                                                                              \
+  if (!simd::avx2Usable())                                                                               \
+  GTEST_SKIP() << (simd::avx2Built() ? "this CPU cannot run the AVX2/FMA kernels (cpu: " + simd::cpuFeatures().names() + ")" \
+                                     : std::string("built without the AVX2 kernels (DENSEVO_SIMD=OFF or not x86-64)"))
+
+void setEnv(const char* name, const char* value) {
+#ifdef _WIN32
+  _putenv_s(name, value ? value : "");
+#else
+  if (value)
+    setenv(name, value, 1);
+  else
+    unsetenv(name);
+#endif
+}
+
+template <class T>
+bool bitIdentical(const Image<T>& a, const Image<T>& b) {
+  return a.width() == b.width() && a.height() == b.height() &&
+         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+
+template <class V>
+bool bitIdenticalVec(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
+}
+
+/// A distorted camera (Kinect-like coefficients), so that frames are undistorted through the map.
+PinholeCamera distortedCamera(int w, int h) {
+  const PinholeCamera pin = test::testCamera(w, h);
+  return PinholeCamera(pin.fx(), pin.fy(), pin.cx(), pin.cy(), w, h, Distortion{0.2624, -0.9531, -0.0054, 0.0026, 1.1633});
+}
+
+/// A rendered view as raw uint8 gray and uint16 depth (5000 per metre) with holes and a depth
+/// step, so that every rule of the undistortion and of the depth downsampling is exercised.
+struct RawView {
+  int w, h;
+  std::vector<std::uint8_t> gray;
+  std::vector<std::uint16_t> depth;
+  RawView(int width, int height, const SE3d& T_world_cam) : w(width), h(height) {
+    Image<float> I, Z;
+    test::BoxScene().render(test::testCamera(w, h), T_world_cam, I, Z, 1);
+    gray.resize(static_cast<std::size_t>(w * h));
+    depth.resize(static_cast<std::size_t>(w * h));
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const std::size_t i = static_cast<std::size_t>(y * w + x);
+        gray[i] = static_cast<std::uint8_t>(std::lround(255.f * I(x, y)));
+        const bool hole = ((x / 9 + y / 7) % 11) == 0;
+        const float z = Z(x, y) + (x > w / 2 ? 0.4f : 0.f);
+        depth[i] = hole || !std::isfinite(z) ? 0 : static_cast<std::uint16_t>(std::lround(5000.f * z));
+      }
+  }
+  std::unique_ptr<RgbdFrame> frame(const PinholeCamera& cam, const FrameOptions& opt = FrameOptions()) const {
+    ColorInput ci;
+    ci.data = gray.data();
+    ci.width = w;
+    ci.height = h;
+    ci.channels = 1;
+    ci.row_stride = w;
+    ci.pixel_stride = 1;
+    DepthInput di;
+    di.data = depth.data();
+    di.width = w;
+    di.height = h;
+    di.row_stride = 2 * w;
+    di.pixel_stride = 2;
+    return std::make_unique<RgbdFrame>(cam, ci, di, opt);
+  }
+};
+
+const SE3d kViewA = SE3d::exp((Vector6d() << 0.05, -0.02, 0.1, 0.03, -0.05, 0.02).finished());
+const SE3d kViewB = kViewA * SE3d::exp((Vector6d() << 0.012, -0.006, 0.01, 0.004, -0.007, 0.003).finished());
+
+}  // namespace
+
+// ------------------------------------------------------------------ the choice
+
+TEST(Dispatch, NamesAndExplicitChoice) {
+  EXPECT_STREQ(simd::kernelSetName(KernelSet::kGeneric), "generic");
+  EXPECT_STREQ(simd::kernelSetName(KernelSet::kAvx2Fma), "avx2+fma");
+  simd::setKernels(KernelSet::kGeneric);
+  EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);
+  simd::setKernels("generic");
+  EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);
+  EXPECT_THROW(simd::setKernels("avx3"), std::invalid_argument);
+  EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);  // unchanged by the bad name
+  if (simd::avx2Usable()) {
+    simd::setKernels("avx2+fma");
+    EXPECT_EQ(simd::activeKernels(), KernelSet::kAvx2Fma);
+  } else {
+    EXPECT_THROW(simd::setKernels(KernelSet::kAvx2Fma), std::invalid_argument);
+    EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);
+  }
+  simd::setKernels("auto");
+}
+
+TEST(Dispatch, AutomaticChoiceFollowsTheCpuAndTheEnvironment) {
+  const char* old = std::getenv("DENSEVO_KERNELS");
+  const std::string saved = old ? old : "";
+  setEnv("DENSEVO_KERNELS", "generic");
+  simd::setKernels("auto");
+  EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);
+  setEnv("DENSEVO_KERNELS", nullptr);
+  simd::setKernels("auto");
+  EXPECT_EQ(simd::activeKernels(), simd::avx2Usable() ? KernelSet::kAvx2Fma : KernelSet::kGeneric);
+  setEnv("DENSEVO_KERNELS", old ? saved.c_str() : nullptr);
+  simd::setKernels("auto");
+}
+
+TEST(Dispatch, CpuFeaturesAgreeWithTheCompilersDetection) {
+  const simd::CpuFeatures& f = simd::cpuFeatures();
+  EXPECT_EQ(simd::avx2Usable(), simd::avx2Built() && f.avx && f.avx2 && f.fma);
+  // Every name listed is a feature that is present.
+  EXPECT_EQ(f.names().find("avx2") != std::string::npos, f.avx2);
+#if (defined(__x86_64__) || defined(_M_X64)) && (defined(__GNUC__) || defined(__clang__))
+  // GCC's and Clang's own detection (cpuid, and xgetbv for the AVX state) as a second opinion.
+  __builtin_cpu_init();
+  EXPECT_EQ(f.avx, __builtin_cpu_supports("avx") != 0);
+  EXPECT_EQ(f.avx2, __builtin_cpu_supports("avx2") != 0);
+  EXPECT_EQ(f.fma, __builtin_cpu_supports("fma") != 0);
+  EXPECT_EQ(f.sse42, __builtin_cpu_supports("sse4.2") != 0);
+  EXPECT_FALSE(f.neon);
+#elif defined(__aarch64__)
+  EXPECT_TRUE(f.neon);
+  EXPECT_FALSE(simd::avx2Usable());
+  EXPECT_EQ(simd::activeKernels(), KernelSet::kGeneric);
+#endif
+}
+
+// ------------------------------------------------------------------ AVX2 against generic
+
+TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  // 317: rows that are not a multiple of 8, so every kernel hands a remainder to the scalar code.
+  for (int w : {320, 317}) {
+    SCOPED_TRACE("width " + std::to_string(w));
+    const RawView raw(w, 240, kViewA);
+    for (const PinholeCamera& cam : {distortedCamera(w, 240), test::testCamera(w, 240)}) {
+      SCOPED_TRACE(cam.hasDistortion() ? "distorted" : "pinhole");
+      auto g = withKernels(KernelSet::kGeneric, [&] { return raw.frame(cam); });
+      auto a = withKernels(KernelSet::kAvx2Fma, [&] { return raw.frame(cam); });
+      EXPECT_EQ(g->validDepthRatio(), a->validDepthRatio());
+      for (int l = 0; l < g->maxLevels(); ++l) {
+        SCOPED_TRACE("level " + std::to_string(l));
+        // Levels, gradients and points are built lazily: build each under its own kernels.
+        for (KernelSet set : {KernelSet::kGeneric, KernelSet::kAvx2Fma}) {
+          const RgbdFrame& f = set == KernelSet::kGeneric ? *g : *a;
+          withKernels(set, [&] {
+            f.depthGradient(l);
+            f.intensityGradient(l);
+            f.referencePoints(l, {0.02f, false});
+            f.referencePoints(l, {0.02f, true});
+            return 0;
+          });
+        }
+        EXPECT_TRUE(bitIdentical(g->intensity(l), a->intensity(l)));
+        EXPECT_TRUE(bitIdentical(g->depth(l), a->depth(l)));
+        for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}}) {
+          const ReferencePoints& pg = g->referencePoints(l, p);
+          const ReferencePoints& pa = a->referencePoints(l, p);
+          EXPECT_TRUE(bitIdenticalVec(pg.x, pa.x) && bitIdenticalVec(pg.y, pa.y) && bitIdenticalVec(pg.z, pa.z) &&
+                      bitIdenticalVec(pg.intensity, pa.intensity) && bitIdenticalVec(pg.u, pa.u) &&
+                      bitIdenticalVec(pg.v, pa.v));
+        }
+      }
+      // Not vacuous: valid and missing depth, and many selected points.
+      EXPECT_GT(g->validDepthRatio(), 0.5f);
+      EXPECT_LT(g->validDepthRatio(), 0.99f);
+      EXPECT_GT(g->referencePoints(0, {0.02f, false}).size(), 1000u);
+    }
+  }
+}
+
+TEST(Kernels, UndistortionAndDownsamplingAreBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  const int w = 317, h = 240;
+  const RawView raw(w, h, kViewA);
+  const PinholeCamera cam = distortedCamera(w, h);
+  const UndistortMap& map = *cam.undistortMap();
+  Image<float> gray(w, h), z(w, h);
+  for (int i = 0; i < w * h; ++i) {
+    gray.data()[i] = raw.gray[static_cast<std::size_t>(i)] / 255.f;
+    z.data()[i] = raw.depth[static_cast<std::size_t>(i)] ? raw.depth[static_cast<std::size_t>(i)] / 5000.f
+                                                         : std::numeric_limits<float>::quiet_NaN();
+  }
+  for (int threads : {1, 2}) {
+    auto run = [&] {
+      std::vector<Image<float>> out;
+      out.push_back(undistortIntensity(gray.view(), map, threads));
+      out.push_back(undistortDepth(z.view(), map, threads));
+      out.push_back(downsampleDepth(z.view(), threads));
+      out.push_back(downsampleDepth(out[1].view(), threads));
+      return out;
+    };
+    const auto g = withKernels(KernelSet::kGeneric, run);
+    const auto a = withKernels(KernelSet::kAvx2Fma, run);
+    for (std::size_t k = 0; k < g.size(); ++k) {
+      SCOPED_TRACE("output " + std::to_string(k) + ", threads " + std::to_string(threads));
+      EXPECT_TRUE(bitIdentical(g[k], a[k]));
+    }
+  }
+}
+
+TEST(Kernels, TexelLookupsAgreeToFloatRounding) {
+  SKIP_WITHOUT_AVX2();
+  const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
+  const PinholeCamera cam = test::testCamera(320, 240);
+  const auto ref = rv.frame(cam), cur = cv.frame(cam);
+  const SE3d T = kViewB.inverse() * kViewA;  // T_cur_ref
+  for (bool depth : {false, true}) {
+    SCOPED_TRACE(depth ? "depth" : "photometric");
+    LevelContext c;
+    c.ref = &ref->referencePoints(0, {0.01f, depth});
+    c.cur_intensity = &cur->intensityGradient(0);
+    c.cur_depth = &cur->depthGradient(0);
+    c.fx = static_cast<float>(cam.fx());
+    c.fy = static_cast<float>(cam.fy());
+    c.cx = static_cast<float>(cam.cx());
+    c.cy = static_cast<float>(cam.cy());
+    const std::size_t n = c.ref->size();
+    auto evaluate = [&] {
+      ResidualBuffer buf;
+      buf.reserve(n);
+      const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+      const Eigen::Vector3f t = T.translation().cast<float>();
+      buf.count = depth ? DepthResidual().evaluate(c, R, t, 0, n, buf, 0) : PhotometricResidual().evaluate(c, R, t, 0, n, buf, 0);
+      return buf;
+    };
+    const ResidualBuffer g = withKernels(KernelSet::kGeneric, evaluate);
+    const ResidualBuffer a = withKernels(KernelSet::kAvx2Fma, evaluate);
+    ASSERT_EQ(g.count, a.count);
+    ASSERT_GT(g.count, n / 2);
+    EXPECT_EQ(0, std::memcmp(g.point.data(), a.point.data(), g.count * sizeof(std::int32_t)));
+    // One rounding of a * b + c instead of two: the texel values differ by a few units in the
+    // last place, so each output differs by at most ~1e-6 of that output's largest magnitude
+    // (residuals are differences and may cancel, so an element-wise relative bound would not do).
+    auto maxAbs = [&](const std::vector<float>& v) {
+      double m = 0;
+      for (std::size_t k = 0; k < g.count; ++k) m = std::max(m, std::abs(double(v[k])));
+      return m;
+    };
+    auto maxDiff = [&](const std::vector<float>& x, const std::vector<float>& y) {
+      double m = 0;
+      for (std::size_t k = 0; k < g.count; ++k) m = std::max(m, std::abs(double(x[k]) - double(y[k])));
+      return m;
+    };
+    EXPECT_LT(maxDiff(g.r, a.r), 1e-5 * maxAbs(g.r));
+    for (int d = 0; d < 6; ++d) EXPECT_LT(maxDiff(g.j[d], a.j[d]), 1e-5 * maxAbs(g.j[d])) << "column " << d;
+    EXPECT_GT(maxDiff(g.r, a.r) + maxDiff(g.j[0], a.j[0]), 0.0) << "the two lookups are expected to round differently";
+  }
+}
+
+TEST(Kernels, AlignmentPosesAgreeWithin1e6) {
+  SKIP_WITHOUT_AVX2();
+  const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
+  for (const PinholeCamera& cam : {distortedCamera(320, 240), test::testCamera(320, 240)}) {
+    for (double geometric : {0.0, 1.0}) {
+      SCOPED_TRACE(std::string(cam.hasDistortion() ? "distorted" : "pinhole") + ", geometric weight " +
+                   std::to_string(geometric));
+      AlignOptions opt;
+      opt.geometric_weight = geometric;
+      auto run = [&] {
+        const auto ref = rv.frame(cam), cur = cv.frame(cam);
+        return align(*ref, *cur, opt);
+      };
+      const AlignResult g = withKernels(KernelSet::kGeneric, run);
+      const AlignResult a = withKernels(KernelSet::kAvx2Fma, run);
+      ASSERT_EQ(g.status, AlignStatus::Converged);
+      ASSERT_EQ(a.status, AlignStatus::Converged);
+      const Vector6d d = (g.T_cur_ref.inverse() * a.T_cur_ref).log();
+      EXPECT_LT(d.norm(), 1e-6) << d.transpose();
+      // And the alignment found the motion, so that the comparison is of two real results (the
+      // views are rendered without distortion: the distorted camera's frames are resampled
+      // wrongly on purpose, to run the undistortion kernels, and its estimate is biased).
+      const Vector6d e = ((kViewB.inverse() * kViewA).inverse() * g.T_cur_ref).log();
+      EXPECT_LT(e.norm(), cam.hasDistortion() ? 2e-2 : 5e-3) << e.transpose();
+    }
+  }
+}
