@@ -5,6 +5,7 @@
 #include "densevo/odometry/frame.hpp"
 #include "densevo/optim/align.hpp"
 #include "densevo/robust/robust.hpp"
+#include "densevo/simd/dispatch.hpp"
 
 #include <Eigen/Dense>
 #include <nanobind/eigen/dense.h>
@@ -185,6 +186,30 @@ std::string optionsRepr(const AlignOptions& o) {
 
 NB_MODULE(_core, m) {
   m.doc() = "densevo core: SE(3), cameras, RGB-D frames and robust direct alignment";
+
+  // ---------------------------------------------------------------- build and kernels
+  m.def(
+      "build_info",
+      [] {
+        nb::dict d;
+        d["kernels"] = simd::kernelSetName(simd::activeKernels());
+        d["cpu_features"] = simd::cpuFeatures().names();
+        d["compiler"] = simd::buildCompiler();
+        const std::string march = simd::buildMarch();
+        d["march"] = march.empty() ? std::string("default") : march;
+        d["simd_built"] = simd::avx2Built() ? "avx2+fma" : "";
+        d["avx2_usable"] = simd::avx2Usable();
+        return d;
+      },
+      "How the core was built and which kernels run: {'kernels': 'avx2+fma' or 'generic' (the set in use), "
+      "'cpu_features': the relevant features of this CPU (space-separated), 'compiler', 'march' (the -march= of "
+      "the build, 'default' for the compiler's baseline), 'simd_built': 'avx2+fma' when the AVX2 kernels are "
+      "compiled in, else '', 'avx2_usable': whether this CPU and OS can run them}.");
+  m.def(
+      "set_kernels", [](const std::string& name) { simd::setKernels(name); }, "name"_a,
+      "Chooses the kernels from now on: 'generic' (portable), 'avx2+fma' (ValueError where not available) or "
+      "'auto' (the default choice: 'generic' if the environment variable DENSEVO_KERNELS is 'generic', else the "
+      "best this CPU runs). Call it before starting work, not while other threads align.");
 
   // ---------------------------------------------------------------- Lie groups
   m.def("se3_exp", [](nb::handle xi) { return SE3d::exp(fixedMatrix<6, 1>(xi, "xi")).matrix(); }, "xi"_a,

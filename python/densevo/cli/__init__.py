@@ -39,9 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Dense direct RGB-D visual odometry (Kerl, Sturm, Cremers, ICRA 2013).",
         parents=[common],
     )
-    from .. import __version__
-
-    parser.add_argument("--version", action="version", version=f"densevo {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     parents: List[argparse.ArgumentParser] = [common]
@@ -50,6 +48,25 @@ def build_parser() -> argparse.ArgumentParser:
     synth_cmd.add_parser(sub, parents)
     demo.add_parser(sub, parents)
     return parser
+
+
+class _VersionAction(argparse.Action):
+    """--version: the version and ``densevo.build_info()`` (argparse's own action rewraps lines)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show the version, the build and the kernels in use, and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .. import __version__, build_info
+
+        info = build_info()
+        sys.stdout.write(
+            f"densevo {__version__}\n"
+            f"kernels: {info['kernels']} (built: {info['simd_built'] or 'generic only'}; "
+            f"cpu: {info['cpu_features'] or 'baseline'})\n"
+            f"compiler: {info['compiler']}, march: {info['march']}\n")
+        parser.exit()
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
