@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Build the C++ core, its GoogleTest suite and the random-input driver of the alignment
 # (cpp/fuzz) with AddressSanitizer and UndefinedBehaviorSanitizer (-DDENSEVO_SANITIZE=ON), then
-# run them. Any sanitizer report, failed test or broken result contract ends the script with a
+# run them. This is also the build of the generic kernels: -DDENSEVO_SIMD=OFF leaves the AVX2
+# kernels out (simd/dispatch.hpp), so the tests check the code every other CPU runs. Any sanitizer report, failed test or broken result contract ends the script with a
 # non-zero status.
 #
 #   scripts/sanitize.sh [--short | --long] [--build-dir DIR] [--jobs N] [--seed S]
@@ -31,7 +32,7 @@ while [[ $# -gt 0 ]]; do
     --build-dir) build="$2"; shift ;;
     --jobs) jobs="$2"; shift ;;
     --seed) seed="$2"; shift ;;
-    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
     *) echo "sanitize.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
   esac
   shift
@@ -49,7 +50,7 @@ echo "== configure ($mode mode) in $build"
 # with line numbers in the reports.
 cmake -S "$repo" -B "$build" "${generator[@]}" \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DDENSEVO_SANITIZE=ON -DDENSEVO_BUILD_TESTS=ON -DDENSEVO_BUILD_FUZZ=ON -DDENSEVO_BUILD_PYTHON=OFF \
+  -DDENSEVO_SANITIZE=ON -DDENSEVO_SIMD=OFF -DDENSEVO_BUILD_TESTS=ON -DDENSEVO_BUILD_FUZZ=ON -DDENSEVO_BUILD_PYTHON=OFF \
   ${python:+-DPython_EXECUTABLE="$python"} >"$build/configure.log" 2>&1 \
   || { cat "$build/configure.log" >&2; exit 1; }
 
@@ -58,7 +59,7 @@ cmake -S "$repo" -B "$build" "${generator[@]}" \
 # with instrumentation); long mode builds everything.
 targets=()
 if [[ "$mode" == short ]]; then
-  targets=(--target densevo_fuzz_align test_align test_residuals test_pyramid test_camera)
+  targets=(--target densevo_fuzz_align test_align test_residuals test_pyramid test_camera test_simd)
 fi
 echo "== build (-j$jobs)"
 cmake --build "$build" -j "$jobs" "${targets[@]}" >"$build/build.log" 2>&1 || { tail -n 60 "$build/build.log" >&2; exit 1; }
