@@ -191,6 +191,8 @@ TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
         }
         EXPECT_TRUE(bitIdentical(g->intensity(l), a->intensity(l)));
         EXPECT_TRUE(bitIdentical(g->depth(l), a->depth(l)));
+        EXPECT_TRUE(bitIdentical(g->intensityGradient(l), a->intensityGradient(l)));
+        EXPECT_TRUE(bitIdentical(g->depthGradient(l), a->depthGradient(l)));
         for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}}) {
           const ReferencePoints& pg = g->referencePoints(l, p);
           const ReferencePoints& pa = a->referencePoints(l, p);

@@ -15,9 +15,23 @@
 #include <type_traits>
 #include <vector>
 
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "pyramid_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
+
 namespace densevo {
 
 namespace {
+// The row loops of pyramid_rows.inc, compiled for the baseline and for AVX2.
+const simd::Kernel<kernels::GrayFromRgbRowFn> kGrayFromRgbRow{&kernels::generic::grayFromRgbRow,
+                                                              DENSEVO_AVX2_KERNEL(kernels::avx2::grayFromRgbRow)};
+const simd::Kernel<kernels::DepthFromU16RowFn> kDepthFromU16Row{&kernels::generic::depthFromU16Row,
+                                                                DENSEVO_AVX2_KERNEL(kernels::avx2::depthFromU16Row)};
+const simd::Kernel<kernels::DownsampleIntensityRowFn> kDownsampleIntensityRow{
+    &kernels::generic::downsampleIntensityRow, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
+const simd::Kernel<kernels::GradientRowFn> kGradientRow{&kernels::generic::gradientRow,
+                                                        DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
+
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
 /// Below this many pixels a pass runs serially: waking the pool's workers costs tens of
@@ -149,7 +163,9 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
     if (intensity) {
       float* dst = intensity->row(v);
       for (int u = 0; u < width; ++u) {
-        if (intensity8) {
+        // Outside the raw image (base < 0, runs at the row ends) the scalar code goes on alone,
+        // without a call per pixel.
+        if (intensity8 && map.base[row + u] >= 0) {
           u = intensity8(raw.data, raw.stride, map.base.data() + row, map.ax.data() + row, map.ay.data() + row, u,
                          width, dst);
           if (u == width) break;
@@ -165,7 +181,7 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
       std::size_t n = 0;
       for (int u = 0; u < width; ++u) {
         if constexpr (std::is_same_v<Src, FloatDepthSource>) {
-          if (depth8) {
+          if (depth8 && base[u] >= 0) {
             u = depth8(src.data, src.stride, base, ax, ay, u, width, dst, &n);
             if (u == width) break;
           }
@@ -202,7 +218,7 @@ int intensityRow(const ColorInput& in, int y, float* __restrict dst) {
   } else if (in.channels == 1) {
     for (int x = 0; x < in.width; ++x) dst[x] = static_cast<float>(src[x * in.pixel_stride]) * (1.f / 255.f);
   } else if (in.pixel_stride == 3 && in.channel_stride == 1) {
-    for (int x = 0; x < in.width; ++x) dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
+    kGrayFromRgbRow.get()(src, in.width, dst);
   } else {
     const std::ptrdiff_t cs = in.channel_stride;
     for (int x = 0; x < in.width; ++x) {
@@ -217,6 +233,10 @@ int intensityRow(const ColorInput& in, int y, float* __restrict dst) {
 void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, float* __restrict dst) {
   const std::uint8_t* src = static_cast<const std::uint8_t*>(in.data) + y * in.row_stride;
   const float inv_scale = static_cast<float>(1.0 / in.scale);
+  if (in.type == DepthInput::Type::UInt16) {
+    kDepthFromU16Row.get()(src, in.pixel_stride, in.width, inv_scale, min_depth, max_depth, dst);
+    return;
+  }
   for (int x = 0; x < in.width; ++x) {
     float z;
     if (in.type == DepthInput::Type::UInt16) {
@@ -241,8 +261,8 @@ void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, flo
 void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w);
 
 /// One output row of downsampleIntensity from input rows r0, r1: the 2x2 means.
-void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
-  for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
+void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w) {
+  kDownsampleIntensityRow.get()(r0, r1, dst, w);
 }
 
 }  // namespace
@@ -510,7 +530,7 @@ Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
       const float* dn = in.row(y + 1);
       dst[0] = Texel4{{r[0], 0.f, 0.f, 0.f}};
       // The interior without a per-pixel border test, so that it vectorises.
-      for (int x = 1; x < w - 1; ++x) dst[x] = Texel4{{r[x], 0.5f * (r[x + 1] - r[x - 1]), 0.5f * (dn[x] - up[x]), 0.f}};
+      kGradientRow.get()(r, up, dn, w, reinterpret_cast<float*>(dst));
       if (w > 1) dst[w - 1] = Texel4{{r[w - 1], 0.f, 0.f, 0.f}};
     }
   });

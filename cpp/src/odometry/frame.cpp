@@ -11,6 +11,10 @@
 #include <stdexcept>
 #include <string>
 
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "frame_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
+
 namespace densevo {
 
 namespace {
@@ -164,30 +168,9 @@ const ReferencePoints& RgbdFrame::referencePoints(int l, const SelectionParams& 
 
 namespace {
 
-/// Pass 1 of selectReferencePoints on one row: mask[u] = 1 for the selected pixels u in
-/// [1, w-1), returns their number. A function of its own with restrict pointers and int
-/// arithmetic only (no bool), so that the loop vectorises. geometric_row: the row is even and
-/// the depth term is on (pixels of even u with a defined depth gradient are kept too).
-int markRow(const float* __restrict ir, const float* __restrict iu, const float* __restrict id,
-            const float* __restrict zr, const float* __restrict zu, const float* __restrict zd,
-            std::uint8_t* __restrict mask, int w, float g2min, bool geometric_row) {
-  const int geo = geometric_row ? 1 : 0;
-  int n = 0;
-  for (int u = 1; u < w - 1; ++u) {
-    const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
-    const float gy = 0.5f * (id[u] - iu[u]);
-    const int textured = gx * gx + gy * gy >= g2min;
-    // Pixels without intensity gradient carry only geometric information, which varies
-    // slowly over smooth surfaces: keep every other one in each direction.
-    const float zx = zr[u + 1] - zr[u - 1], zy = zd[u] - zu[u];
-    // d - d == 0 exactly when d is finite (inf - inf and NaN - NaN are NaN).
-    const int geometric = geo & ((u & 1) ^ 1) & (zx - zx == 0.f) & (zy - zy == 0.f);
-    const int selected = (zr[u] == zr[u]) & (textured | geometric);  // z == z: valid depth
-    mask[u] = static_cast<std::uint8_t>(selected);
-    n += selected;
-  }
-  return n;
-}
+/// Pass 1 of selectReferencePoints on one row (frame_rows.inc, compiled for the baseline and
+/// for AVX2).
+const simd::Kernel<kernels::MarkRowFn> kMarkRow{&kernels::generic::markRow, DENSEVO_AVX2_KERNEL(kernels::avx2::markRow)};
 
 using PointWriter = kernels::PointArrays;
 
@@ -248,6 +231,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
     const int wl = w;
     const float g2 = g2min;
     const bool dt = depth_term;
+    const kernels::MarkRowFn mark = kMarkRow.get();
     int n = 0;
     for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
       const float* ir = I.row(v);
@@ -257,7 +241,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
       const float* zu = Z.row(v - 1);
       const float* zd = Z.row(v + 1);
       std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
-      n += markRow(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
+      n += mark(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
     }
     count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
   });

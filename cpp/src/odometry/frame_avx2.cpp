@@ -9,6 +9,12 @@
 #error "frame_avx2.cpp must be compiled with -mavx2 -mfma"
 #endif
 
+#include <string.h>
+
+#define DENSEVO_ROWS_NAMESPACE avx2
+#include "frame_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
+
 namespace densevo {
 namespace kernels {
 namespace avx2 {

@@ -23,7 +23,18 @@ struct PointArrays {
 using PackRowFn = int (*)(const float* ir, const float* zr, const uint8_t* mask, int u, int w, int v, float ifx,
                           float cx, float yv, const PointArrays* out, size_t* n, size_t end);
 
+/// Pass 1 of selectReferencePoints on one row (frame_rows.inc, compiled once per instruction
+/// set): mask[u] = 1 for the selected pixels u in [1, w-1), returns their number.
+using MarkRowFn = int (*)(const float* ir, const float* iu, const float* id, const float* zr, const float* zu,
+                          const float* zd, uint8_t* mask, int w, float g2min, int geometric_row);
+namespace generic {
+int markRow(const float* ir, const float* iu, const float* id, const float* zr, const float* zu, const float* zd,
+            uint8_t* mask, int w, float g2min, int geometric_row);
+}  // namespace generic
+
 namespace avx2 {
+int markRow(const float* ir, const float* iu, const float* id, const float* zr, const float* zu, const float* zd,
+            uint8_t* mask, int w, float g2min, int geometric_row);
 int packRow(const float* ir, const float* zr, const uint8_t* mask, int u, int w, int v, float ifx, float cx,
             float yv, const PointArrays* out, size_t* n, size_t end);
 }  // namespace avx2

@@ -1,0 +1,64 @@
+// The per-row loops of the frame passes as plain C++ on raw pointers, written once and compiled
+// twice: by pyramid.cpp for the build's baseline (namespace kernels::generic) and by
+// pyramid_avx2.cpp with -mavx2 -mfma (namespace kernels::avx2), where the compiler vectorises
+// them with 8-float vectors. -ffp-contract=off and no reassociation (no -ffast-math), so both
+// compilations give the same bits. No include guard: the includer defines
+// DENSEVO_ROWS_NAMESPACE first and has included pyramid_kernels.hpp; C headers only.
+#ifndef DENSEVO_ROWS_NAMESPACE
+#error "define DENSEVO_ROWS_NAMESPACE before including pyramid_rows.inc"
+#endif
+
+namespace densevo {
+namespace kernels {
+namespace DENSEVO_ROWS_NAMESPACE {
+
+void grayFromRgbRow(const uint8_t* __restrict src, int w, float* __restrict dst) {
+  // BT.601 luma of 8-bit RGB, scaled to [0, 1].
+  const float kR = 0.299f / 255.f, kG = 0.587f / 255.f, kB = 0.114f / 255.f;
+  for (int x = 0; x < w; ++x) dst[x] = kR * src[3 * x] + kG * src[3 * x + 1] + kB * src[3 * x + 2];
+}
+
+void depthFromU16Row(const uint8_t* __restrict src, ptrdiff_t pixel_stride, int w, float inv_scale, float min_depth,
+                     float max_depth, float* __restrict dst) {
+  const uint32_t nan_bits = 0x7FC00000u;  // the quiet NaN (missing depth)
+  float nan;
+  memcpy(&nan, &nan_bits, sizeof(nan));
+  auto convert = [&](uint16_t raw) {
+    float z = static_cast<float>(raw) * inv_scale;
+    if (raw == 0) z = nan;
+    // Written so that NaN fails the test and becomes missing.
+    return (z >= min_depth && z <= max_depth) ? z : nan;
+  };
+  if (pixel_stride == 2) {  // packed: a loop with a constant stride, which vectorises
+    for (int x = 0; x < w; ++x) {
+      uint16_t raw;
+      memcpy(&raw, src + 2 * x, sizeof(raw));
+      dst[x] = convert(raw);
+    }
+    return;
+  }
+  for (int x = 0; x < w; ++x) {
+    uint16_t raw;
+    memcpy(&raw, src + x * pixel_stride, sizeof(raw));
+    dst[x] = convert(raw);
+  }
+}
+
+void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
+  for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
+}
+
+void gradientRow(const float* __restrict r, const float* __restrict up, const float* __restrict dn, int w,
+                 float* __restrict dst) {
+  // Interior pixels [1, w-1) of valueAndGradient: (value, d/du, d/dv, 0), 4 floats per pixel.
+  for (int x = 1; x < w - 1; ++x) {
+    dst[4 * x] = r[x];
+    dst[4 * x + 1] = 0.5f * (r[x + 1] - r[x - 1]);
+    dst[4 * x + 2] = 0.5f * (dn[x] - up[x]);
+    dst[4 * x + 3] = 0.f;
+  }
+}
+
+}  // namespace DENSEVO_ROWS_NAMESPACE
+}  // namespace kernels
+}  // namespace densevo
