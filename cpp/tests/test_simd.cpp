@@ -3,7 +3,9 @@
 // rounding for the texel lookups, within 1e-6 in the pose of an alignment).
 #include "densevo/simd/dispatch.hpp"
 
+#include "densevo/optim/accumulate.hpp"
 #include "densevo/optim/align.hpp"
+#include "densevo/optim/covariance.hpp"
 #include "densevo/optim/residuals.hpp"
 
 #include "test_scene.hpp"
@@ -106,6 +108,60 @@ struct RawView {
 
 const SE3d kViewA = SE3d::exp((Vector6d() << 0.05, -0.02, 0.1, 0.03, -0.05, 0.02).finished());
 const SE3d kViewB = kViewA * SE3d::exp((Vector6d() << 0.012, -0.006, 0.01, 0.004, -0.007, 0.003).finished());
+
+/// The residuals of both terms between two rendered views (level 0, the geometric points
+/// included), evaluated per chunk as the alignment does (chunk k writes its residuals from
+/// chunks.begin[k] on), with the generic kernels, so that later passes of both kernel sets get
+/// the same input.
+struct EvaluatedLevel {
+  std::unique_ptr<RgbdFrame> ref, cur;
+  LevelContext c;
+  Chunks chunks;
+  ResidualBuffer photometric, depth;
+  std::vector<std::size_t> counts_p, counts_d;
+
+  EvaluatedLevel() {
+    static const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
+    const PinholeCamera cam = test::testCamera(320, 240);
+    ref = rv.frame(cam);
+    cur = cv.frame(cam);
+    c.ref = &ref->referencePoints(0, {0.01f, true});
+    c.cur_intensity = &cur->intensityGradient(0);
+    c.cur_depth = &cur->depthGradient(0);
+    c.fx = static_cast<float>(cam.fx());
+    c.fy = static_cast<float>(cam.fy());
+    c.cx = static_cast<float>(cam.cx());
+    c.cy = static_cast<float>(cam.cy());
+    const std::size_t n = c.ref->size();
+    chunks.split(n);
+    // Slightly off the true motion, so that the residuals are not all near zero.
+    const SE3d T = kViewB.inverse() * kViewA * SE3d::exp((Vector6d() << 0.003, 0, -0.002, 0.001, 0, 0.002).finished());
+    const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+    const Eigen::Vector3f t = T.translation().cast<float>();
+    withKernels(KernelSet::kGeneric, [&] {
+      photometric.reserve(n);
+      depth.reserve(n);
+      counts_p.assign(chunks.count, 0);
+      counts_d.assign(chunks.count, 0);
+      for (int k = 0; k < chunks.count; ++k) {
+        counts_p[k] = PhotometricResidual().evaluate(c, R, t, chunks.begin[k], chunks.end[k], photometric, chunks.begin[k]);
+        counts_d[k] = DepthResidual().evaluate(c, R, t, chunks.begin[k], chunks.end[k], depth, chunks.begin[k]);
+      }
+      return 0;
+    });
+  }
+  std::size_t total(const std::vector<std::size_t>& counts) const {
+    std::size_t s = 0;
+    for (std::size_t x : counts) s += x;
+    return s;
+  }
+};
+
+bool bitIdentical(const NormalEquations& a, const NormalEquations& b) {
+  return std::memcmp(a.H.data(), b.H.data(), sizeof(double) * 36) == 0 &&
+         std::memcmp(a.b.data(), b.b.data(), sizeof(double) * 6) == 0 && a.count == b.count &&
+         std::memcmp(&a.cost, &b.cost, sizeof(double)) == 0;
+}
 
 }  // namespace
 
@@ -307,11 +363,76 @@ TEST(Kernels, AlignmentPosesAgreeWithin1e6) {
       ASSERT_EQ(a.status, AlignStatus::Converged);
       const Vector6d d = (g.T_cur_ref.inverse() * a.T_cur_ref).log();
       EXPECT_LT(d.norm(), 1e-6) << d.transpose();
+      // The covariances: the texel lookups round differently, the rest is bit-identical.
+      ASSERT_GT(g.covariance.trace(), 0.0);
+      EXPECT_LT((g.covariance - a.covariance).cwiseAbs().maxCoeff(), 1e-4 * g.covariance.cwiseAbs().maxCoeff());
       // And the alignment found the motion, so that the comparison is of two real results (the
       // views are rendered without distortion: the distorted camera's frames are resampled
       // wrongly on purpose, to run the undistortion kernels, and its estimate is biased).
       const Vector6d e = ((kViewB.inverse() * kViewA).inverse() * g.T_cur_ref).log();
       EXPECT_LT(e.norm(), cam.hasDistortion() ? 2e-2 : 5e-3) << e.transpose();
+    }
+  }
+}
+
+TEST(Kernels, NormalEquationsAreBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  const EvaluatedLevel L;
+  const RobustWeight weights[] = {RobustWeight::withDefaultParam(WeightFunction::StudentT),
+                                  RobustWeight::withDefaultParam(WeightFunction::Huber),
+                                  RobustWeight::withDefaultParam(WeightFunction::Tukey)};
+  for (bool depth : {false, true}) {
+    const ResidualBuffer& buf = depth ? L.depth : L.photometric;
+    const std::vector<std::size_t>& counts = depth ? L.counts_d : L.counts_p;
+    ASSERT_GT(L.total(counts), L.c.ref->size() / 3);
+    for (const RobustWeight& weight : weights) {
+      SCOPED_TRACE(std::string(depth ? "depth" : "photometric") + ", weight " + std::to_string(static_cast<int>(weight.type)));
+      const float sigma = depth ? 0.02f : 0.05f;
+      auto run = [&] {
+        std::vector<NormalEquations> parts;
+        return accumulateChunks(buf, L.chunks, counts.data(), sigma, weight, 0.7, parts);
+      };
+      const NormalEquations g = withKernels(KernelSet::kGeneric, run);
+      const NormalEquations a = withKernels(KernelSet::kAvx2Fma, run);
+      EXPECT_TRUE(bitIdentical(g, a)) << "generic\n" << g.H << "\navx2\n" << a.H;
+      EXPECT_GT(g.H.trace(), 0.0);
+      // And the blocked lanes are the normal equations: against a plain double sum (float
+      // products summed in float lanes of blocks of 1024: well within 1e-4 of the largest entry).
+      Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+      const float inv = 1.f / sigma;
+      for (int k = 0; k < L.chunks.count; ++k)
+        for (std::size_t i = L.chunks.begin[k]; i < L.chunks.begin[k] + counts[k]; ++i) {
+          Eigen::Matrix<double, 6, 1> J;
+          for (int d = 0; d < 6; ++d) J(d) = buf.j[d][i];
+          H += 0.7 * weight.weight(buf.r[i] * inv) * inv * inv * J * J.transpose();
+        }
+      EXPECT_LT((H - a.H).cwiseAbs().maxCoeff(), 1e-4 * H.cwiseAbs().maxCoeff());
+    }
+  }
+}
+
+TEST(Kernels, ScoreCovarianceIsBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  const EvaluatedLevel L;
+  const ScoreTerm photometric{&L.photometric, L.counts_p.data(), 0.05f,
+                              RobustWeight::withDefaultParam(WeightFunction::StudentT), 1.0};
+  const ScoreTerm depth{&L.depth, L.counts_d.data(), 0.02f, RobustWeight::withDefaultParam(WeightFunction::Huber), 0.5};
+  const float pending[6] = {1e-3f, -2e-3f, 5e-4f, 1e-3f, 0.f, -1e-3f};
+  for (int terms = 1; terms <= 2; ++terms) {
+    for (const float* step : {static_cast<const float*>(nullptr), pending}) {
+      for (int radius : {1, 2, 5}) {
+        SCOPED_TRACE(std::to_string(terms) + " term(s), radius " + std::to_string(radius) + (step ? ", pending step" : ""));
+        std::vector<ScoreTerm> score_terms = {photometric};
+        if (terms == 2) score_terms.push_back(depth);
+        auto run = [&] {
+          CovarianceWorkspace ws;
+          return scoreCovariance(*L.c.ref, 320, 240, L.chunks, score_terms, step, radius, ws);
+        };
+        const Eigen::Matrix<double, 6, 6> g = withKernels(KernelSet::kGeneric, run);
+        const Eigen::Matrix<double, 6, 6> a = withKernels(KernelSet::kAvx2Fma, run);
+        EXPECT_EQ(0, std::memcmp(g.data(), a.data(), sizeof(double) * 36)) << "generic\n" << g << "\navx2\n" << a;
+        EXPECT_GT(g.trace(), 0.0);
+      }
     }
   }
 }

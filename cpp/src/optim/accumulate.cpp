@@ -2,57 +2,30 @@
 /// Robust cost and weighted normal equations of residual arrays (see accumulate.hpp).
 #include "densevo/optim/accumulate.hpp"
 
+#include "accumulate_kernels.hpp"
+#include "densevo/simd/dispatch.hpp"
+#include "densevo/simd/simd.hpp"
+
 #include <algorithm>
-#include <cstring>
+
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "accumulate_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
 
 namespace densevo {
 namespace {
 
-// ---- Vector lanes of the accumulation (GCC/Clang vector extension) ------------------------
-
-/// Eight lanes of float (one AVX register).
-typedef float V8 __attribute__((vector_size(8 * sizeof(float))));
-
-inline V8 load8(const float* p) {
-  V8 v;
-  std::memcpy(&v, p, sizeof(v));
-  return v;
-}
-
-/// Rows A and B of the 6x6 normal matrix (entries (A, c >= A), (B, c >= B)) and entries A and
-/// B of the gradient, over the lanes [8 half, 8 half + 8) of every group of 16 residuals among
-/// the first `n` of a block: the sums of eight lanes stay in registers through the block
-/// (all 27 sums of 16 lanes at once do not fit, and were added to memory for every residual).
-/// Each lane sums the same products, in the same order, as one pass over all 27 would.
-/// Raw arrays only: w, wr (weights and weighted residuals), J[0..5], acc[27][16].
-template <int A, int B>
-void accumulateRows(const float* w, const float* wr, const float* const* J, std::size_t n, int half,
-                    float (*acc)[16]) {
-  static_assert(A < B, "rows in increasing order");
-  constexpr int kA = 6 * A - A * (A - 1) / 2, kB = 6 * B - B * (B - 1) / 2;  // first packed index
-  V8 ra[6 - A] = {}, rb[6 - B] = {}, ga = {}, gb = {};
-  for (std::size_t i = 8 * static_cast<std::size_t>(half); i < n; i += 16) {
-    const V8 wv = load8(w + i), wrv = load8(wr + i);
-    V8 j[6];
-    for (int c = A; c < 6; ++c) j[c] = load8(J[c] + i);
-    for (int c = A; c < 6; ++c) ra[c - A] += wv * j[A] * j[c];
-    for (int c = B; c < 6; ++c) rb[c - B] += wv * j[B] * j[c];
-    ga += wrv * j[A];
-    gb += wrv * j[B];
-  }
-  for (int c = A; c < 6; ++c) std::memcpy(&acc[kA + c - A][8 * half], &ra[c - A], sizeof(V8));
-  for (int c = B; c < 6; ++c) std::memcpy(&acc[kB + c - B][8 * half], &rb[c - B], sizeof(V8));
-  std::memcpy(&acc[21 + A][8 * half], &ga, sizeof(V8));
-  std::memcpy(&acc[21 + B][8 * half], &gb, sizeof(V8));
-}
+/// The lane sums of a block (accumulate_rows.inc; the generic set is that source compiled for
+/// the build's baseline).
+const simd::Kernel<kernels::AccumulateLanesFn> kAccumulateLanes{
+    &kernels::generic::accumulateLanes, DENSEVO_AVX2_KERNEL(kernels::avx2::accumulateLanes)};
 
 // ---- Blocked accumulation ------------------------------------------------------------------
 
 /// accumulateNormalEquations with the weight kernel K. Lanes of 16 residuals are summed
 /// separately (the loops over lanes vectorise); each block of 1024 residuals is summed in float
-/// and added to the double accumulator. The weights of a block are formed first; then pairs of
-/// rows of the normal matrix (0 and 5, 1 and 4, 2 and 3: nine sums each) are summed in
-/// registers, one pass over the block's Jacobians per pair and half of the lanes.
+/// and added to the double accumulator. The weights of a block are formed first; then the
+/// dispatched kernel sums the lanes of the normal equations (accumulate_kernels.hpp).
 template <class K>
 void accumulateK(const float* r, const float* const* Jc, std::size_t n, float sigma, K kern, double term_weight,
                  NormalEquations& ne) {
@@ -61,6 +34,7 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
   const float inv = 1.f / sigma;
   const float scale = static_cast<float>(term_weight) * inv * inv;
   alignas(64) float w[kBlock], wr[kBlock];
+  const kernels::AccumulateLanesFn lanes = kAccumulateLanes.get();
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t end = std::min(n, s + kBlock);
     const std::size_t lanes_end = (end - s) / L * L;  // residuals in whole groups of L
@@ -76,11 +50,7 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
       }
     }
     const float* J[6] = {Jc[0] + s, Jc[1] + s, Jc[2] + s, Jc[3] + s, Jc[4] + s, Jc[5] + s};
-    for (int half = 0; half < 2; ++half) {
-      accumulateRows<0, 5>(w, wr, J, lanes_end, half, acc);
-      accumulateRows<1, 4>(w, wr, J, lanes_end, half, acc);
-      accumulateRows<2, 3>(w, wr, J, lanes_end, half, acc);
-    }
+    lanes(w, wr, J, lanes_end, &acc[0][0]);
     float packed[27];
     double block_cost = 0;
     for (int k = 0; k < 27; ++k) {

@@ -2,77 +2,34 @@
 /// The spatial HAC estimate of the score covariance (see covariance.hpp).
 #include "densevo/optim/covariance.hpp"
 
-#if defined(__AVX2__)
-#include <immintrin.h>
-#endif
+#include "covariance_kernels.hpp"
+#include "densevo/simd/dispatch.hpp"
+#include "densevo/simd/simd.hpp"
 
 #include <algorithm>
 #include <array>
-#include <cstring>
+
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "covariance_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
 
 namespace densevo {
 namespace {
 
-/// Floats per score slot: 6 entries and 2 of padding, so that a window sum adds one 8-wide
-/// vector per neighbour.
-constexpr int kS = 8;
+/// Floats per score slot (see covariance_kernels.hpp).
+constexpr int kS = kernels::kScoreSlot;
 
 /// Centres of the window sums at most (see scoreCovariance).
 constexpr std::size_t kCentres = 3000;
 
 // ---- Raw-array kernels ---------------------------------------------------------------------
 
-/// Scores of [b, e) into 8-float slots: slot s = (slot_of ? slot_of[i] : i) of residual i gets
-/// (wr[i] J_0[i], ..., wr[i] J_5[i], 0, 0), and index[v_p w + u_p] = s for its point p =
-/// point[i]. Returns the first i not done: with AVX2, eight residuals at a time are multiplied
-/// as six 8-wide rows and transposed into eight slots (each one 32-byte store); the caller does
-/// the rest. The products are the same single multiplications as one at a time, so the slots
-/// are bit-identical either way.
-std::size_t scatterScores8(const float* __restrict wr, const float* __restrict const* J,
-                           const std::int32_t* __restrict point, const std::int32_t* __restrict slot_of,
-                           const std::int32_t* __restrict pu, const std::int32_t* __restrict pv, int w,
-                           float* __restrict field, std::int32_t* __restrict index, std::size_t b, std::size_t e) {
-  std::size_t i = b;
-#if defined(__AVX2__)
-  const __m256 zero = _mm256_setzero_ps();
-  for (; i + 8 <= e; i += 8) {
-    const __m256 wv = _mm256_loadu_ps(wr + i);
-    const __m256 a0 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[0] + i));
-    const __m256 a1 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[1] + i));
-    const __m256 a2 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[2] + i));
-    const __m256 a3 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[3] + i));
-    const __m256 a4 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[4] + i));
-    const __m256 a5 = _mm256_mul_ps(wv, _mm256_loadu_ps(J[5] + i));
-    // 8x8 transpose (rows a0..a5 and two zero rows -> one column per residual): interleave
-    // pairs of rows, then pairs of pairs, then the 128-bit halves.
-    const __m256 t0 = _mm256_unpacklo_ps(a0, a1), t1 = _mm256_unpackhi_ps(a0, a1);
-    const __m256 t2 = _mm256_unpacklo_ps(a2, a3), t3 = _mm256_unpackhi_ps(a2, a3);
-    const __m256 t4 = _mm256_unpacklo_ps(a4, a5), t5 = _mm256_unpackhi_ps(a4, a5);
-    const __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
-    const __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
-    const __m256 u4 = _mm256_shuffle_ps(t4, zero, 0x44), u5 = _mm256_shuffle_ps(t4, zero, 0xEE);
-    const __m256 u6 = _mm256_shuffle_ps(t5, zero, 0x44), u7 = _mm256_shuffle_ps(t5, zero, 0xEE);
-    __m256 col[8];
-    col[0] = _mm256_permute2f128_ps(u0, u4, 0x20);
-    col[1] = _mm256_permute2f128_ps(u1, u5, 0x20);
-    col[2] = _mm256_permute2f128_ps(u2, u6, 0x20);
-    col[3] = _mm256_permute2f128_ps(u3, u7, 0x20);
-    col[4] = _mm256_permute2f128_ps(u0, u4, 0x31);
-    col[5] = _mm256_permute2f128_ps(u1, u5, 0x31);
-    col[6] = _mm256_permute2f128_ps(u2, u6, 0x31);
-    col[7] = _mm256_permute2f128_ps(u3, u7, 0x31);
-    for (int k = 0; k < 8; ++k) {
-      const std::int32_t p = point[i + k];
-      const std::size_t slot = slot_of ? static_cast<std::size_t>(slot_of[i + k]) : i + k;
-      _mm256_storeu_ps(field + 8 * slot, col[k]);
-      index[static_cast<std::size_t>(pv[p]) * w + pu[p]] = static_cast<std::int32_t>(slot);
-    }
-  }
-#else
-  (void)wr, (void)J, (void)point, (void)slot_of, (void)pu, (void)pv, (void)w, (void)field, (void)index, (void)e;
-#endif
-  return i;
-}
+/// The scores of eight residuals at a time (AVX2 only: the caller's loop is the generic path).
+const simd::Kernel<kernels::ScatterScoresFn> kScatterScores8{nullptr,
+                                                             DENSEVO_AVX2_KERNEL(kernels::avx2::scatterScores8)};
+/// The window sum of one centre (covariance_rows.inc, compiled for both kernel sets).
+const simd::Kernel<kernels::AddCentreFn> kAddCentre{&kernels::generic::addCentre,
+                                                    DENSEVO_AVX2_KERNEL(kernels::avx2::addCentre)};
 
 /// out[i] = r[i] + J[i] delta over [b, e): the residuals after a step that was taken without
 /// being evaluated, summed in the order a = 0..5. Its own function with restrict pointers, so
@@ -96,52 +53,6 @@ void shiftResiduals(const float* __restrict r, const float* __restrict const* J,
     ri += j5[i] * d5;
     out[i] = ri;
   }
-}
-
-/// Eight lanes of float and of double (GCC/Clang vectors).
-typedef float V8 __attribute__((vector_size(kS * sizeof(float))));
-typedef double DLanes __attribute__((vector_size(kS * sizeof(double))));
-static_assert(kS * sizeof(float) == sizeof(V8), "a score slot is one V8");
-
-/// Window of one centre: adds g_i h_i^T to Md (6 rows of 8 double lanes), where g_i = gi and
-/// h_i = sum_j k_ij g_j over the window of radius R around pixel (u, v) of a w x h image.
-/// `slots` holds the 8-float slots (slot -1, just before it, is all zeros), `pixel_index` maps
-/// pixels to slots (-1: none), `kk` is the (2R+1)^2 table of window weights, row by row. Raw
-/// arrays only.
-void addCentre(const float* slots, const std::int32_t* pixel_index, int w, int h, int radius, const float* kk,
-               int u, int v, const float* gi, DLanes* Md) {
-  const int span = 2 * radius + 1;
-  V8 hs = {0, 0, 0, 0, 0, 0, 0, 0};  // at most 289 terms of a few percent each: float suffices
-  if (v >= radius && v + radius < h && u >= radius && u + radius < w) {
-    // The whole window inside the image: no bounds checks, and a pixel without a score reads
-    // the zero slot -1 instead of branching. The terms are summed in the same order as below.
-    const std::int32_t* row = &pixel_index[static_cast<std::size_t>(v - radius) * w + (u - radius)];
-    const float* k = kk;
-    for (int dv = 0; dv < span; ++dv, row += w) {
-      for (int du = 0; du < span; ++du) {
-        V8 gj;
-        std::memcpy(&gj, slots + kS * static_cast<std::ptrdiff_t>(row[du]), sizeof(gj));
-        hs += *k++ * gj;
-      }
-    }
-  } else {
-    for (int dv = -radius; dv <= radius; ++dv) {
-      const int vv = v + dv;
-      if (vv < 0 || vv >= h) continue;
-      const std::int32_t* row = &pixel_index[static_cast<std::size_t>(vv) * w];
-      for (int du = -radius; du <= radius; ++du) {
-        const int uu = u + du;
-        if (uu < 0 || uu >= w) continue;
-        const std::int32_t q = row[uu];
-        if (q < 0) continue;
-        V8 gj;
-        std::memcpy(&gj, slots + kS * static_cast<std::size_t>(q), sizeof(gj));
-        hs += kk[(dv + radius) * span + du + radius] * gj;
-      }
-    }
-  }
-  const DLanes hd = __builtin_convertvector(hs, DLanes);
-  for (int a = 0; a < 6; ++a) Md[a] += static_cast<double>(gi[a]) * hd;
 }
 
 }  // namespace
@@ -205,8 +116,10 @@ Eigen::Matrix<double, 6, 6> scoreCovariance(const ReferencePoints& pts, int w, i
         const std::int32_t* __restrict pv = pts.v.data();
         float* __restrict field = slots;
         std::int32_t* __restrict index = pixel_index.data();
+        const kernels::ScatterScoresFn scatter8 = add ? nullptr : kScatterScores8.get();
+        const float* const Jk[6] = {J[0], J[1], J[2], J[3], J[4], J[5]};
         const std::size_t done =
-            add ? b : scatterScores8(wr, J, point, by_point ? point : nullptr, pu, pv, w, field, index, b, e);
+            scatter8 ? scatter8(wr, Jk, point, by_point ? point : nullptr, pu, pv, w, field, index, b, e) : b;
         for (std::size_t i = done; i < e; ++i) {
           const std::int32_t p = point[i];
           const std::size_t slot = by_point ? static_cast<std::size_t>(p) : i;
@@ -254,12 +167,16 @@ Eigen::Matrix<double, 6, 6> scoreCovariance(const ReferencePoints& pts, int w, i
       kk_table[(dv + radius) * span + du + radius] = kw[dv < 0 ? -dv : dv] * kw[du < 0 ? -du : du];
   // Double accumulators (float sums of many products lost positive semi-definiteness), a row
   // of 6 padded to 8 so that a centre's outer product is six vector multiply-adds.
-  std::vector<std::array<DLanes, 6>> Mk(nchunks);
+  struct alignas(64) CentreSums {  // one chunk's, a cache line apart from the next chunk's
+    std::array<double, 6 * kS> m;
+  };
+  std::vector<CentreSums> Mk(nchunks);
   std::vector<std::size_t> centres_k(nchunks, 0);
   const std::int32_t* index = pixel_index.data();
   chunks.run([&](int k) {
-    std::array<DLanes, 6>& Md = Mk[k];
-    for (DLanes& row : Md) row = DLanes{0, 0, 0, 0, 0, 0, 0, 0};
+    std::array<double, 6 * kS>& Md = Mk[k].m;
+    Md.fill(0.0);
+    const kernels::AddCentreFn addCentre = kAddCentre.get();
     // Centres are the points with a score whose rank (in point order) is a multiple of
     // stride: skip counts those before the next one.
     std::size_t skip = (stride - seen_before[k] % stride) % stride;
@@ -300,7 +217,7 @@ Eigen::Matrix<double, 6, 6> scoreCovariance(const ReferencePoints& pts, int w, i
   std::size_t centres = 0;
   for (int k = 0; k < nchunks; ++k) {  // fixed order: deterministic
     for (int a = 0; a < 6; ++a)
-      for (int c = 0; c < 6; ++c) Md[6 * a + c] += Mk[k][a][c];
+      for (int c = 0; c < 6; ++c) Md[6 * a + c] += Mk[k].m[kS * a + c];
     centres += centres_k[k];
   }
   const Matrix6d X = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(Md);

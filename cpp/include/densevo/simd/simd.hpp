@@ -121,6 +121,27 @@ inline F8 halves(float x, float y) {
 /// Lanes 0-3 plus lanes 4-7.
 inline F4 addHalves(F8 a) { return {_mm_add_ps(_mm256_castps256_ps128(a.v), _mm256_extractf128_ps(a.v, 1))}; }
 inline void store4(float* p, F4 a) { _mm_storeu_ps(p, a.v); }
+/// The eight columns of the 6 x 8 matrix with rows a[0..5], each padded with two zeros:
+/// col[k] = (a[0] lane k, ..., a[5] lane k, 0, 0). Moves only (the same bits either way).
+inline void transpose6x8(const F8* a, F8* col) {
+  // Interleave pairs of rows, then pairs of pairs (two zero rows added), then the 128-bit halves.
+  const __m256 zero = _mm256_setzero_ps();
+  const __m256 t0 = _mm256_unpacklo_ps(a[0].v, a[1].v), t1 = _mm256_unpackhi_ps(a[0].v, a[1].v);
+  const __m256 t2 = _mm256_unpacklo_ps(a[2].v, a[3].v), t3 = _mm256_unpackhi_ps(a[2].v, a[3].v);
+  const __m256 t4 = _mm256_unpacklo_ps(a[4].v, a[5].v), t5 = _mm256_unpackhi_ps(a[4].v, a[5].v);
+  const __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+  const __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+  const __m256 u4 = _mm256_shuffle_ps(t4, zero, 0x44), u5 = _mm256_shuffle_ps(t4, zero, 0xEE);
+  const __m256 u6 = _mm256_shuffle_ps(t5, zero, 0x44), u7 = _mm256_shuffle_ps(t5, zero, 0xEE);
+  col[0].v = _mm256_permute2f128_ps(u0, u4, 0x20);
+  col[1].v = _mm256_permute2f128_ps(u1, u5, 0x20);
+  col[2].v = _mm256_permute2f128_ps(u2, u6, 0x20);
+  col[3].v = _mm256_permute2f128_ps(u3, u7, 0x20);
+  col[4].v = _mm256_permute2f128_ps(u0, u4, 0x31);
+  col[5].v = _mm256_permute2f128_ps(u1, u5, 0x31);
+  col[6].v = _mm256_permute2f128_ps(u2, u6, 0x31);
+  col[7].v = _mm256_permute2f128_ps(u3, u7, 0x31);
+}
 
 #else  // scalar fallback: the same operations lane by lane
 
@@ -269,6 +290,12 @@ inline F4 addHalves(F8 a) {
   return r;
 }
 inline void store4(float* p, F4 a) { memcpy(p, a.v, sizeof(a.v)); }
+inline void transpose6x8(const F8* a, F8* col) {
+  for (int k = 0; k < 8; ++k) {
+    for (int r = 0; r < 6; ++r) col[k].v[r] = a[r].v[k];
+    col[k].v[6] = col[k].v[7] = 0.f;
+  }
+}
 
 #endif
 

@@ -1,0 +1,60 @@
+// The lane sums of the normal equations (accumulate_kernels.hpp), written once and compiled
+// twice: by accumulate.cpp for the build's baseline (kernels::generic) and by
+// accumulate_avx2.cpp with -mavx2 -mfma (kernels::avx2), with the 8-lane types of simd.hpp
+// (same bits: multiplies and adds, no fusion). No include guard: the includer defines
+// DENSEVO_ROWS_NAMESPACE first and has included accumulate_kernels.hpp and simd.hpp.
+#ifndef DENSEVO_ROWS_NAMESPACE
+#error "define DENSEVO_ROWS_NAMESPACE before including accumulate_rows.inc"
+#endif
+
+namespace densevo {
+namespace kernels {
+namespace DENSEVO_ROWS_NAMESPACE {
+namespace {
+
+using namespace simd::DENSEVO_SIMD_ISA;
+
+/// Rows A and B of the 6x6 normal matrix (entries (A, c >= A), (B, c >= B)) and entries A and
+/// B of the gradient, over the lanes [8 half, 8 half + 8) of every group of 16 residuals among
+/// the first `n`: the sums of eight lanes stay in registers through the block (all 27 sums of
+/// 16 lanes at once do not fit, and were added to memory for every residual). Each lane sums
+/// the same products, in the same order, as one pass over all 27 would.
+template <int A, int B>
+void accumulateRowPair(const float* w, const float* wr, const float* const* J, size_t n, int half, float* acc) {
+  static_assert(A < B, "rows in increasing order");
+  constexpr int kA = 6 * A - A * (A - 1) / 2, kB = 6 * B - B * (B - 1) / 2;  // first packed index
+  F8 ra[6 - A], rb[6 - B];
+  for (F8& x : ra) x = set1(0.f);
+  for (F8& x : rb) x = set1(0.f);
+  F8 ga = set1(0.f), gb = set1(0.f);
+  for (size_t i = 8 * static_cast<size_t>(half); i < n; i += 16) {
+    const F8 wv = load8(w + i), wrv = load8(wr + i);
+    F8 j[6];
+    for (int c = A; c < 6; ++c) j[c] = load8(J[c] + i);
+    const F8 wa = mul(wv, j[A]), wb = mul(wv, j[B]);
+    for (int c = A; c < 6; ++c) ra[c - A] = add(ra[c - A], mul(wa, j[c]));
+    for (int c = B; c < 6; ++c) rb[c - B] = add(rb[c - B], mul(wb, j[c]));
+    ga = add(ga, mul(wrv, j[A]));
+    gb = add(gb, mul(wrv, j[B]));
+  }
+  for (int c = A; c < 6; ++c) store8(acc + 16 * (kA + c - A) + 8 * half, ra[c - A]);
+  for (int c = B; c < 6; ++c) store8(acc + 16 * (kB + c - B) + 8 * half, rb[c - B]);
+  store8(acc + 16 * (21 + A) + 8 * half, ga);
+  store8(acc + 16 * (21 + B) + 8 * half, gb);
+}
+
+}  // namespace
+
+void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc) {
+  // Pairs of rows (0 and 5, 1 and 4, 2 and 3: nine sums each), one pass over the Jacobians per
+  // pair and half of the lanes.
+  for (int half = 0; half < 2; ++half) {
+    accumulateRowPair<0, 5>(w, wr, J, n, half, acc);
+    accumulateRowPair<1, 4>(w, wr, J, n, half, acc);
+    accumulateRowPair<2, 3>(w, wr, J, n, half, acc);
+  }
+}
+
+}  // namespace DENSEVO_ROWS_NAMESPACE
+}  // namespace kernels
+}  // namespace densevo
