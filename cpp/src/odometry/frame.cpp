@@ -1,10 +1,8 @@
 #include "densevo/odometry/frame.hpp"
 
 #include "densevo/parallel/thread_pool.hpp"
-
-#if defined(__AVX2__)
-#include <immintrin.h>
-#endif
+#include "densevo/simd/dispatch.hpp"
+#include "frame_kernels.hpp"
 
 #include <algorithm>
 #include <array>
@@ -12,6 +10,10 @@
 #include <cstring>
 #include <stdexcept>
 #include <string>
+
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "frame_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
 
 namespace densevo {
 
@@ -166,53 +168,14 @@ const ReferencePoints& RgbdFrame::referencePoints(int l, const SelectionParams& 
 
 namespace {
 
-/// Pass 1 of selectReferencePoints on one row: mask[u] = 1 for the selected pixels u in
-/// [1, w-1), returns their number. A function of its own with restrict pointers and int
-/// arithmetic only (no bool), so that the loop vectorises. geometric_row: the row is even and
-/// the depth term is on (pixels of even u with a defined depth gradient are kept too).
-int markRow(const float* __restrict ir, const float* __restrict iu, const float* __restrict id,
-            const float* __restrict zr, const float* __restrict zu, const float* __restrict zd,
-            std::uint8_t* __restrict mask, int w, float g2min, bool geometric_row) {
-  const int geo = geometric_row ? 1 : 0;
-  int n = 0;
-  for (int u = 1; u < w - 1; ++u) {
-    const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
-    const float gy = 0.5f * (id[u] - iu[u]);
-    const int textured = gx * gx + gy * gy >= g2min;
-    // Pixels without intensity gradient carry only geometric information, which varies
-    // slowly over smooth surfaces: keep every other one in each direction.
-    const float zx = zr[u + 1] - zr[u - 1], zy = zd[u] - zu[u];
-    // d - d == 0 exactly when d is finite (inf - inf and NaN - NaN are NaN).
-    const int geometric = geo & ((u & 1) ^ 1) & (zx - zx == 0.f) & (zy - zy == 0.f);
-    const int selected = (zr[u] == zr[u]) & (textured | geometric);  // z == z: valid depth
-    mask[u] = static_cast<std::uint8_t>(selected);
-    n += selected;
-  }
-  return n;
-}
+/// Pass 1 of selectReferencePoints on one row (frame_rows.inc, compiled for the baseline and
+/// for AVX2).
+const simd::Kernel<kernels::MarkRowFn> kMarkRow{&kernels::generic::markRow, DENSEVO_AVX2_KERNEL(kernels::avx2::markRow)};
 
-/// Output arrays of pass 2 of selectReferencePoints.
-struct PointWriter {
-  float *x, *y, *z, *intensity;
-  std::int32_t *u, *v;
-};
+using PointWriter = kernels::PointArrays;
 
-#if defined(__AVX2__)
-/// For each 8-bit mask, the lane numbers of its set bits in increasing order, one per byte
-/// (the unused bytes 0): the permutation that left-packs those lanes.
-constexpr std::array<std::uint64_t, 256> packTable() {
-  std::array<std::uint64_t, 256> t{};
-  for (int m = 0; m < 256; ++m) {
-    std::uint64_t packed = 0;
-    int k = 0;
-    for (int lane = 0; lane < 8; ++lane)
-      if (m & (1 << lane)) packed |= static_cast<std::uint64_t>(lane) << (8 * k++);
-    t[static_cast<std::size_t>(m)] = packed;
-  }
-  return t;
-}
-constexpr std::array<std::uint64_t, 256> kPackTable = packTable();
-#endif
+/// Eight pixels at a time with AVX2 (frame_avx2.cpp); the generic path is the scalar loop.
+const simd::Kernel<kernels::PackRowFn> kPackRow{nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::packRow)};
 
 /// Pass 2 on one row: appends the pixels u in [1, w-1) with mask[u] set as points at out[n..],
 /// returns the new n. Writes stay below end (the first point of the next row range, which
@@ -222,38 +185,7 @@ std::size_t packRow(const float* __restrict ir, const float* __restrict zr, cons
                     std::size_t end) {
   const float yv = (static_cast<float>(v) - cy) * ify;
   int u = 1;
-#if defined(__AVX2__)
-  // Eight pixels at a time, left-packed: the lane numbers of the selected pixels (a table
-  // lookup on the mask bits) permute every output vector, which is stored whole at n; the
-  // lanes past the selected ones are overwritten by the next store. Same arithmetic as the
-  // scalar loop below, so the points are bit for bit the same, without its mispredicted
-  // branch per pixel.
-  const __m256 vcx = _mm256_set1_ps(cx), vifx = _mm256_set1_ps(ifx), vyv = _mm256_set1_ps(yv);
-  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  const __m256i vv = _mm256_set1_epi32(v);
-  for (; u + 8 <= w - 1 && n + 8 <= end; u += 8) {
-    std::int64_t bytes;
-    std::memcpy(&bytes, mask + u, 8);
-    const __m128i set = _mm_cmpgt_epi8(_mm_cvtsi64_si128(bytes), _mm_setzero_si128());
-    const unsigned bits = static_cast<unsigned>(_mm_movemask_epi8(set)) & 0xFFu;
-    if (bits == 0) continue;
-    const std::uint64_t picked = kPackTable[bits];
-    const __m256i perm = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(static_cast<long long>(picked)));
-    const __m256i uu = _mm256_add_epi32(_mm256_set1_epi32(u), lane);
-    const __m256 z = _mm256_loadu_ps(zr + u);
-    const __m256 x = _mm256_mul_ps(_mm256_mul_ps(_mm256_sub_ps(_mm256_cvtepi32_ps(uu), vcx), vifx), z);
-    const __m256 y = _mm256_mul_ps(vyv, z);
-    _mm256_storeu_ps(out.x + n, _mm256_permutevar8x32_ps(x, perm));
-    _mm256_storeu_ps(out.y + n, _mm256_permutevar8x32_ps(y, perm));
-    _mm256_storeu_ps(out.z + n, _mm256_permutevar8x32_ps(z, perm));
-    _mm256_storeu_ps(out.intensity + n, _mm256_permutevar8x32_ps(_mm256_loadu_ps(ir + u), perm));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.u + n), _mm256_permutevar8x32_epi32(uu, perm));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out.v + n), vv);
-    n += static_cast<std::size_t>(__builtin_popcount(bits));
-  }
-#else
-  (void)end;
-#endif
+  if (const kernels::PackRowFn pack8 = kPackRow.get()) u = pack8(ir, zr, mask, u, w, v, ifx, cx, yv, &out, &n, end);
   for (; u < w - 1; ++u) {
     if (!mask[u]) continue;
     const float z = zr[u];
@@ -299,6 +231,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
     const int wl = w;
     const float g2 = g2min;
     const bool dt = depth_term;
+    const kernels::MarkRowFn mark = kMarkRow.get();
     int n = 0;
     for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
       const float* ir = I.row(v);
@@ -308,7 +241,7 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
       const float* zu = Z.row(v - 1);
       const float* zd = Z.row(v + 1);
       std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
-      n += markRow(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
+      n += mark(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
     }
     count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
   });
