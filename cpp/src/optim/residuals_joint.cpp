@@ -9,33 +9,13 @@
 #include <algorithm>
 #include <cmath>
 
-#if defined(__AVX2__) && defined(__FMA__)
-#include <immintrin.h>
-#define DENSEVO_JOINT_AVX2_LOOKUP 1
-#endif
-
 namespace densevo {
 namespace {
 
-/// Bilinear lookup of the four channels of a Texel4 image at (x, y), inside the image (as the
-/// lookup of residuals.cpp: with AVX2 the two texels of a row are one 32-byte load).
+/// Bilinear lookup of the four channels of a Texel4 image at (x, y), inside the image (the
+/// portable lookup of image.hpp; the term is opt-in, its lookups are not yet a dispatched kernel).
 inline void lookupTexel(const ImageView<const Texel4>& img, float x, float y, float* out) {
-#if DENSEVO_JOINT_AVX2_LOOKUP
-  const int x0 = static_cast<int>(x);
-  const int y0 = static_cast<int>(y);
-  const float ax = x - static_cast<float>(x0);
-  const float ay = y - static_cast<float>(y0);
-  const float* r0 = img.row(y0)[x0].c;
-  const float* r1 = r0 + 4 * img.stride;
-  const __m128 one_ax = _mm_set1_ps(1.f - ax), vax = _mm_set1_ps(ax);
-  const __m256 wx = _mm256_insertf128_ps(_mm256_castps128_ps256(one_ax), vax, 1);
-  const __m256 top = _mm256_mul_ps(_mm256_loadu_ps(r0), wx);
-  const __m256 bot = _mm256_mul_ps(_mm256_loadu_ps(r1), wx);
-  const __m256 mix = _mm256_fmadd_ps(_mm256_sub_ps(bot, top), _mm256_set1_ps(ay), top);
-  _mm_storeu_ps(out, _mm_add_ps(_mm256_castps256_ps128(mix), _mm256_extractf128_ps(mix, 1)));
-#else
   interpolateBilinear4(img, x, y, out);
-#endif
 }
 
 /// One row (photometric, or depth with kDepth) of q valid points: residual and Jacobian from the
