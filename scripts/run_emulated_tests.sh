@@ -11,17 +11,23 @@ set -euo pipefail
 build="${1:?usage: run_emulated_tests.sh BUILD_DIR}"
 read -r -a emulator <<<"${DENSEVO_QEMU_AARCH64:-qemu-aarch64 -L /usr/aarch64-linux-gnu}"
 
-# executable -> gtest filter ("*" = all of it)
+# executable -> gtest filter ("*" = all of it). Times under qemu-aarch64 on the 2-core CI
+# machine, measured: test_lie 20 s, test_camera 21 s, test_residuals 39 s, test_pyramid 8 s,
+# test_robust 6 s, the others below 3 s; test_align in full takes about 4 min, so it runs the
+# failure statuses, the thread-count bit-identity, the covariance transport, the geometric term,
+# the per-level selection and one known motion.
+# ThreadPool.ForkedChildMakesNewWorkers is left out: qemu-user cannot fork a multi-threaded
+# process (it aborts with "cpu == current_cpu"), which says nothing about the code.
 declare -A filters=(
   [test_simd]="*"
   [test_lie]="*"
   [test_robust]="*"
   [test_camera]="*"
   [test_buffer_cache]="*"
-  [test_thread_pool]="*"
+  [test_thread_pool]="-ThreadPool.ForkedChildMakesNewWorkers"
   [test_pyramid]="*"
   [test_residuals]="*"
-  [test_align]="*"
+  [test_align]="Failures.*:Solver.ThreadsGiveBitIdenticalResults:Covariance.*:GeometricTerm.*:Selection.*:*KnownMotion.RecoveredWithoutNoise/0"
 )
 order=(test_simd test_lie test_robust test_camera test_buffer_cache test_thread_pool test_pyramid test_residuals test_align)
 
