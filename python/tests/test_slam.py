@@ -158,6 +158,75 @@ def test_optimizer_uses_densevo_covariance_order():
     assert np.linalg.norm(delta[:3, 3]) < 1e-4
 
 
+def test_optimizer_process_gives_the_in_process_result():
+    from densevo.slam.worker import OptimizerProcess
+
+    g = _random_graph(seed=3, n=8)
+    kwargs = dict(covariance_scale=400.0, loop_covariance_scale=10.0, kernel="cauchy",
+                  kernel_width=4.0, max_iterations=50)
+    here = optimize_poses(g.keyframes, g.edges, **kwargs)
+    worker = OptimizerProcess(nice=5)
+    try:
+        there = worker.optimize(g.keyframes, g.edges, **kwargs)
+        assert there.iterations == here.iterations
+        for k in here.poses:
+            assert np.allclose(there.poses[k], here.poses[k], atol=1e-12)
+        with pytest.raises(ValueError, match="unknown kernel"):  # errors come back as such
+            optimize_poses(g.keyframes, g.edges, kernel="tukey")
+        from densevo.slam.worker import WorkerError
+
+        with pytest.raises(WorkerError, match="unknown kernel"):
+            worker.optimize(g.keyframes, g.edges, kernel="tukey")
+        assert worker.alive  # a failed request does not end it
+    finally:
+        worker.close()
+    assert not worker.alive
+
+
+def test_slam_falls_back_when_the_optimizer_process_dies(loop_dir):
+    from densevo.slam import Slam
+    from densevo.slam.worker import WorkerError
+
+    seq = load_sequence(loop_dir)
+    with Slam(_camera(seq), SlamOptions()) as slam:
+        assert slam._worker is not None and slam._worker.alive
+        slam._worker._proc.kill()
+        slam._worker._proc.wait()
+        with pytest.raises(WorkerError):
+            slam._worker.optimize([], [])
+        for i in range(40):
+            rgb, depth = seq.read_frame(i)
+            slam.track(rgb, depth, float(seq.timestamps[i]))
+        slam.optimize()
+        assert len(slam.keyframes) >= 2
+        assert slam.stats.optimizations > 0
+        assert slam.stats.process_failures >= 1
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread niceness is Linux's")
+def test_backend_thread_priority_is_lowered():
+    import threading
+
+    from densevo.slam.system import _lower_thread_priority
+
+    seen = {}
+
+    def body():
+        tid = threading.get_native_id()
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        _lower_thread_priority(3)
+        seen["delta"] = os.getpriority(os.PRIO_PROCESS, tid) - before
+        seen["main"] = os.getpriority(os.PRIO_PROCESS, main_tid)
+
+    main_tid = threading.get_native_id()
+    main_before = os.getpriority(os.PRIO_PROCESS, main_tid)
+    t = threading.Thread(target=body)
+    t.start()
+    t.join()
+    assert seen["delta"] == min(3, 19 - main_before)
+    assert seen["main"] == main_before  # the tracking thread keeps its priority
+
+
 def test_slam_options_validate():
     with pytest.raises(ValueError, match="odometry.mode must be 'keyframe'"):
         SlamOptions(odometry=OdometryOptions(mode="frame")).validate()
@@ -167,6 +236,10 @@ def test_slam_options_validate():
         SlamOptions(loop_max_distance=-1.0).validate()
     with pytest.raises(ValueError, match="unknown SLAM option 'loop_radius'"):
         SlamOptions.from_dict({"loop_radius": 1.0})
+    with pytest.raises(ValueError, match="backend_nice"):
+        SlamOptions(backend_nice=20).validate()
+    with pytest.raises(ValueError, match="backend_process"):
+        SlamOptions(backend_process="yes").validate()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -224,6 +297,15 @@ def test_slam_on_loop_beats_frame_odometry_by_three(loop_run):
     first, last = run.trajectory.poses[0], run.trajectory.poses[-1]
     assert np.linalg.norm(last[:3, 3] - first[:3, 3]) < 0.01
     assert distance_angle(relative(first, last))[1] < 1.0
+
+
+def test_run_slam_times_every_tracking_call(loop_run):
+    seq, run = loop_run
+    assert len(run.track_ms) == run.tracked == len(run.results)
+    aligned = [t for r, t in zip(run.results, run.track_ms) if r.status != "first"]
+    assert run.median_ms == pytest.approx(float(np.median(aligned)))
+    # the call's wall time includes the alignment's
+    assert all(t >= r.ms for r, t in zip(run.results, run.track_ms))
 
 
 def test_every_frame_is_relative_to_its_optimised_keyframe(loop_run):

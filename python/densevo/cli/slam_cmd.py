@@ -181,6 +181,12 @@ def run_slam_command(
         "fps": report.json_number(run.fps), "seconds": run.seconds,
         "optimize_seconds": run.optimize_seconds,
         "median_ms_per_frame": report.json_number(run.median_ms),
+        "median_align_ms_per_frame": report.json_number(run.median_align_ms),
+        "backend_loop_seconds": stats.loop_seconds,
+        "backend_optimize_seconds": stats.optimize_seconds,
+        "backend_process_failures": stats.process_failures,
+        "final_loop_search_seconds": stats.final_loop_seconds,
+        "final_solve_seconds": stats.final_optimize_seconds,
         "has_groundtruth": sequence.groundtruth is not None,
     }
     summary.update(report.metrics_dict(evaluation if evaluation is not None

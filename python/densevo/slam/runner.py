@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, List, Optional, Tuple, Union
 
 import numpy as np
@@ -30,6 +30,9 @@ class SlamRun:
         total: frames in the range; next_index: first frame index not processed.
         interrupted: stopped early by ``should_stop`` (the graph is still optimised).
         seconds: wall time of the frame loop; optimize_seconds: of the final optimisation.
+        track_ms: wall time (ms) of each :meth:`Slam.track_frame` call, in the order of
+            ``results``: what the caller waits for per frame, with the back end running
+            alongside (reading the next frame runs ahead in another thread, not counted).
     """
 
     slam: Slam
@@ -41,6 +44,7 @@ class SlamRun:
     interrupted: bool
     seconds: float
     optimize_seconds: float
+    track_ms: List[float] = field(default_factory=list)
 
     @property
     def failures(self) -> int:
@@ -48,7 +52,15 @@ class SlamRun:
 
     @property
     def median_ms(self) -> float:
-        """Median tracking time (ms) per aligned frame."""
+        """Median tracking time (ms) per aligned frame: the wall time of the whole
+        :meth:`Slam.track_frame` call (``track_ms``)."""
+        ms = [t for r, t in zip(self.results, self.track_ms)
+              if r.status not in ("first", "no_depth")]
+        return float(np.median(ms)) if ms else float("nan")
+
+    @property
+    def median_align_ms(self) -> float:
+        """Median time (ms) of the alignment alone per aligned frame (``FrameResult.ms``)."""
         ms = [r.ms for r in self.results if r.status not in ("first", "no_depth")]
         return float(np.median(ms)) if ms else float("nan")
 
@@ -93,6 +105,7 @@ def run_slam(
     slam = Slam(sequence.camera if camera is None else camera, options)
     skipped: List[Tuple[int, str]] = []
     tracked = 0
+    track_ms: List[float] = []
     next_index = 0
     interrupted = False
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="densevo-prefetch")
@@ -124,7 +137,9 @@ def run_slam(
                     on_skip(index, str(exc))
                 next_index = index + 1
                 continue
+            t_track = time.perf_counter()
             result = slam.track_frame(frame, float(sequence.timestamps[index]), index)
+            track_ms.append(1000.0 * (time.perf_counter() - t_track))
             tracked += 1
             next_index = index + 1
             if on_frame is not None:
@@ -145,4 +160,4 @@ def run_slam(
     t1 = time.perf_counter()
     slam.optimize(final=not interrupted)
     return SlamRun(slam, slam.results(), tracked, skipped, total, next_index, interrupted,
-                   seconds, time.perf_counter() - t1)
+                   seconds, time.perf_counter() - t1, track_ms)

@@ -20,6 +20,8 @@ After Kerl, Sturm, Cremers, "Dense Visual SLAM for RGB-D Cameras", IROS 2013:
 from __future__ import annotations
 
 import math
+import os
+import sys
 import threading
 import time
 from collections import deque
@@ -36,6 +38,7 @@ from ..options import OdometryOptions
 from .graph import Edge, PoseGraph, orthonormalized, relative
 from .loops import loop_candidates, verify_loop
 from .optimizer import KERNELS, optimize_poses, require_gtsam
+from .worker import OptimizerProcess, WorkerError
 
 __all__ = ["Slam", "SlamOptions", "BackendStats"]
 
@@ -89,6 +92,13 @@ class SlamOptions:
             keyframe from the optimised poses before the final optimisation.
         background: run the back end in a thread while tracking goes on (else it runs at each
             new keyframe in the calling thread).
+        backend_process: with ``background``, the back end's optimisations run in a separate
+            process (:mod:`densevo.slam.worker`): GTSAM holds the GIL for a whole solve, which
+            would stall tracking for as long. If the process cannot start or fails, the
+            optimisation runs in the back-end thread (``BackendStats.process_failures``).
+        backend_nice: niceness added to the back-end thread (Linux: per thread) and the
+            optimiser process, so that on a busy machine the tracker gets the core first;
+            0 leaves their priority alone.
         max_iterations: Levenberg-Marquardt iterations per optimisation.
     """
 
@@ -109,6 +119,8 @@ class SlamOptions:
     loop_geometric_weight: float = 0.1
     final_loop_search: bool = True
     background: bool = True
+    backend_process: bool = True
+    backend_nice: int = 10
     max_iterations: int = 100
 
     def validate(self) -> None:
@@ -151,7 +163,12 @@ class SlamOptions:
         if self.loop_kernel not in KERNELS:
             raise InputError(f"loop_kernel must be one of {', '.join(KERNELS)}, got "
                              f"{self.loop_kernel!r}")
-        for name in ("final_loop_search", "background"):
+        if (isinstance(self.backend_nice, bool)
+                or not isinstance(self.backend_nice, (int, np.integer))
+                or not 0 <= self.backend_nice <= 19):
+            raise InputError(f"backend_nice must be an integer in [0, 19], got "
+                             f"{self.backend_nice!r}")
+        for name in ("final_loop_search", "background", "backend_process"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -192,6 +209,11 @@ class BackendStats:
         lag: keyframes waiting for the back end (queued and in work), sampled each time a
             keyframe is added: its maximum and mean.
         seconds: time spent in the back end (loop checks and optimisations).
+        loop_seconds, optimize_seconds: the same split into loop checks and optimisations.
+        final_loop_seconds, final_optimize_seconds: :meth:`Slam.optimize`'s loop search and
+            optimisation.
+        process_failures: optimisations the optimiser process failed (they ran in the
+            back-end thread instead).
         rejected: outcome counts of the loop checks by reason (``'accepted'`` included).
     """
 
@@ -202,6 +224,11 @@ class BackendStats:
     lag_sum: int = 0
     lag_samples: int = 0
     seconds: float = 0.0
+    loop_seconds: float = 0.0
+    optimize_seconds: float = 0.0
+    final_loop_seconds: float = 0.0
+    final_optimize_seconds: float = 0.0
+    process_failures: int = 0
     rejected: Dict[str, int] = field(default_factory=dict)
 
     @property
@@ -249,6 +276,13 @@ class Slam:
         self._stop = False
         self._error: Optional[BaseException] = None
         self._thread: Optional[threading.Thread] = None
+        self._worker: Optional[OptimizerProcess] = None
+        if self._options.background and self._options.backend_process:
+            try:
+                self._worker = OptimizerProcess(nice=self._options.backend_nice)
+            except OSError:
+                self._worker = None
+                self.stats.process_failures += 1
         if self._options.background:
             self._thread = threading.Thread(target=self._backend_loop, name="densevo-slam",
                                             daemon=True)
@@ -338,6 +372,7 @@ class Slam:
         return ids
 
     def _backend_loop(self) -> None:
+        _lower_thread_priority(self._options.backend_nice)
         while True:
             with self._wake:
                 while not self._queue and not self._stop:
@@ -370,9 +405,13 @@ class Slam:
         t0 = time.perf_counter()
         for kid in ids:  # every one (any() over a generator would stop at the first loop)
             self._search_loops(kid, self._options.loop_live_candidates)
+        t1 = time.perf_counter()
         if ids:
-            self._optimize_graph()
-        self.stats.seconds += time.perf_counter() - t0
+            self._optimize_graph(self._worker)
+        t2 = time.perf_counter()
+        self.stats.loop_seconds += t1 - t0
+        self.stats.optimize_seconds += t2 - t1
+        self.stats.seconds += t2 - t0
 
     def _search_loops(self, kid: int, limit: Optional[int] = None) -> bool:
         """Verify loop closures of keyframe ``kid`` (at most ``limit`` candidates, default
@@ -411,15 +450,23 @@ class Slam:
                     break
         return added
 
-    def _optimize_graph(self) -> None:
+    def _optimize_graph(self, worker: Optional[OptimizerProcess] = None) -> None:
         snap = self.graph.snapshot()
         if len(snap.keyframes) < 2 or not snap.edges:
             return
         o = self._options
-        result = optimize_poses(snap.keyframes, snap.edges, covariance_scale=o.covariance_scale,
-                                loop_covariance_scale=o.loop_covariance_scale,
-                                kernel=o.loop_kernel, kernel_width=o.loop_kernel_width,
-                                max_iterations=o.max_iterations)
+        kwargs = dict(covariance_scale=o.covariance_scale,
+                      loop_covariance_scale=o.loop_covariance_scale, kernel=o.loop_kernel,
+                      kernel_width=o.loop_kernel_width, max_iterations=o.max_iterations)
+        result = None
+        if worker is not None:
+            try:
+                result = worker.optimize(snap.keyframes, snap.edges, **kwargs)
+            except WorkerError:
+                self.stats.process_failures += 1
+                worker.close()
+        if result is None:
+            result = optimize_poses(snap.keyframes, snap.edges, **kwargs)
         self.graph.set_poses(result.poses)
         self.stats.optimizations += 1
 
@@ -450,6 +497,9 @@ class Slam:
                 self._wake.notify_all()
             self._thread.join()
             self._thread = None
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
 
     def __enter__(self) -> "Slam":
         return self
@@ -470,10 +520,14 @@ class Slam:
         closures of every keyframe once more from the optimised poses, and optimise the graph."""
         self.wait()
         self.close()
+        t0 = time.perf_counter()
         if final and self._options.final_loop_search:
             for kid in sorted(self._frames):
                 self._search_loops(kid)
+        t1 = time.perf_counter()
         self._optimize_graph()
+        self.stats.final_loop_seconds += t1 - t0
+        self.stats.final_optimize_seconds += time.perf_counter() - t1
 
     def add_loop_edge(self, ref: int, cur: int, T_cur_ref: np.ndarray,
                       covariance: np.ndarray) -> None:
@@ -504,6 +558,18 @@ class Slam:
             return Trajectory(np.zeros(0), np.zeros((0, 4, 4)))
         return Trajectory(np.array([r.timestamp for r in res]),
                           np.stack([r.T_world_cam for r in res]))
+
+
+def _lower_thread_priority(nice: int) -> None:
+    """Add ``nice`` to the calling thread's niceness (Linux: a thread's niceness is its own,
+    set through its thread id; elsewhere nothing is done)."""
+    if nice <= 0 or not sys.platform.startswith("linux"):
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+    except (OSError, AttributeError):
+        pass
 
 
 def _regular(covariance: np.ndarray) -> np.ndarray:
