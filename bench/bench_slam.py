@@ -19,10 +19,12 @@ alongside), ``Odometry.track_frame`` for the odometry rows; 1 alignment thread. 
 decoding the frame is not counted (for SLAM it runs ahead in a prefetch thread, for odometry
 before the call). The median is over the aligned frames. ``slam (thread)`` is SLAM with the
 back end's optimisation in its thread instead of the optimiser process and at normal priority
-(``--compare-thread``), the design before. The load average is printed: on a shared machine
+(``--compare-thread``), the design before; ``slam (realtime)`` hands frames to the tracker at
+the camera's rate (``--realtime``, ``run_slam(realtime=True)``) so that the back end gets the
+time the tracker waits for the next frame, as with a live camera. The load average is printed: on a shared machine
 compare rows of the same run. Usage::
 
-    python bench/bench_slam.py [--rpy PATH] [--xyz PATH] [--json OUT] [--compare-thread]
+    python bench/bench_slam.py [--rpy PATH] [--xyz PATH] [--json OUT] [--compare-thread] [--realtime]
 """
 
 from __future__ import annotations
@@ -72,12 +74,12 @@ def _odometry_row(seq, camera, mode: str) -> dict:
             "failures": sum(1 for r in results if not r.ok)}
 
 
-def _slam_row(seq, camera, **slam_fields) -> dict:
+def _slam_row(seq, camera, realtime: bool = False, **slam_fields) -> dict:
     options = SlamOptions(odometry=OdometryOptions(mode="keyframe",
                                                    align=AlignOptions(threads=1)), **slam_fields)
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]
-    run = run_slam(seq, options, camera=camera)
+    run = run_slam(seq, options, camera=camera, realtime=realtime)
     s = run.slam.stats
     row = {
         "ate_mm": _ate_mm(seq, run.trajectory), "median_ms": run.median_ms,
@@ -99,7 +101,8 @@ def _slam_row(seq, camera, **slam_fields) -> dict:
     return row
 
 
-def bench_sequence(name: str, path: Path, compare_thread: bool = False) -> dict:
+def bench_sequence(name: str, path: Path, compare_thread: bool = False,
+                   realtime: bool = False) -> dict:
     seq = dio.load_sequence(path)
     camera = resolve_camera(seq, None, _image_size(seq.rgb_paths[0]))[0]
     row = {"sequence": name, "frames": len(seq), "load_average_start": os.getloadavg()[0]}
@@ -108,6 +111,8 @@ def bench_sequence(name: str, path: Path, compare_thread: bool = False) -> dict:
     row["slam"] = _slam_row(seq, camera)
     if compare_thread:
         row["slam_thread"] = _slam_row(seq, camera, backend_process=False, backend_nice=0)
+    if realtime:
+        row["slam_realtime"] = _slam_row(seq, camera, realtime=True)
     row["load_average_end"] = os.getloadavg()[0]
     return row
 
@@ -119,6 +124,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=None, help="write the rows as JSON")
     p.add_argument("--compare-thread", action="store_true",
                    help="also run SLAM with the optimisation in the back-end thread")
+    p.add_argument("--realtime", action="store_true",
+                   help="also run SLAM with frames handed over at the camera's rate "
+                   "(their timestamps)")
     p.add_argument("--only", default=None, help="run only this sequence (fr1_rpy, fr1_xyz_37, "
                    "synth_loop)")
     args = p.parse_args(argv)
@@ -145,13 +153,14 @@ def main(argv=None) -> int:
             if args.only is not None and name != args.only:
                 continue
             print(f"running {name} ...", flush=True)
-            rows.append(bench_sequence(name, path, args.compare_thread))
+            rows.append(bench_sequence(name, path, args.compare_thread, args.realtime))
 
     print()
     print(f"{'sequence':<12} {'method':<18} {'ATE mm':>8} {'median ms':>10} {'failed':>7} "
           f"{'kf':>5} {'loops':>6} {'lag max':>8} {'lag mean':>9}")
     for row in rows:
-        for key in ("odometry_frame", "odometry_keyframe", "slam", "slam_thread"):
+        for key in ("odometry_frame", "odometry_keyframe", "slam", "slam_thread",
+                    "slam_realtime"):
             if key not in row:
                 continue
             r = row[key]

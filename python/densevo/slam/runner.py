@@ -94,10 +94,14 @@ def run_slam(
     on_skip: Optional[Callable[[int, str], Any]] = None,
     should_stop: Optional[Callable[[], bool]] = None,
     prefetch: int = 2,
+    realtime: bool = False,
 ) -> SlamRun:
     """Track frames ``0 .. min(len(sequence), max_frames) - 1`` with :class:`Slam`, then run
     the final optimisation (also when ``should_stop`` ended the loop early, so that what was
-    tracked is optimised). Frames that cannot be read are skipped (``on_skip``), except the
+    tracked is optimised). ``realtime``: hand each frame to the tracker no earlier than its
+    timestamp after the first frame's (as a camera delivers them), so the back end gets the
+    time the tracker would wait for the next frame; else frames are tracked as fast as they
+    can be read. Frames that cannot be read are skipped (``on_skip``), except the
     first, which raises :class:`InputError`. Images are decoded one thread ahead."""
     if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
         raise InputError(f"max_frames must be a positive integer, got {max_frames!r}")
@@ -106,6 +110,8 @@ def run_slam(
     skipped: List[Tuple[int, str]] = []
     tracked = 0
     track_ms: List[float] = []
+    ts0: Optional[float] = None
+    wall0 = 0.0
     next_index = 0
     interrupted = False
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="densevo-prefetch")
@@ -137,6 +143,13 @@ def run_slam(
                     on_skip(index, str(exc))
                 next_index = index + 1
                 continue
+            if realtime:
+                ts = float(sequence.timestamps[index])
+                if ts0 is None:
+                    ts0, wall0 = ts, time.perf_counter()
+                delay = (ts - ts0) - (time.perf_counter() - wall0)
+                if delay > 0:
+                    time.sleep(delay)
             t_track = time.perf_counter()
             result = slam.track_frame(frame, float(sequence.timestamps[index]), index)
             track_ms.append(1000.0 * (time.perf_counter() - t_track))
