@@ -9,7 +9,9 @@ After Kerl, Sturm, Cremers, "Dense Visual SLAM for RGB-D Cameras", IROS 2013:
   keyframes (:mod:`densevo.slam.loops`), several per keyframe.
 - Back end: a background thread takes each new keyframe, searches and verifies its loop
   closures (the alignments release the GIL, so tracking goes on), and optimises the graph
-  (:mod:`densevo.slam.optimizer`); loop edges have a robust kernel.
+  (:mod:`densevo.slam.optimizer`) in a child process (:mod:`densevo.slam.worker`; GTSAM holds
+  the GIL for a whole solve); loop edges have a robust kernel. The thread and the process run
+  at a lower priority (``SlamOptions.backend_nice``) than the tracker.
 - :meth:`Slam.optimize` (the final optimisation) waits for the back end, searches loop closures
   once more for every keyframe from the optimised poses, and optimises again. Every frame's
   pose is then its keyframe's optimised pose composed with the frame's alignment against that
