@@ -264,6 +264,11 @@ class Odometry:
         return self._options.copy()
 
     @property
+    def reference_frame(self) -> Optional[RgbdFrame]:
+        """The frame the next one is aligned against (None before the first)."""
+        return self._ref
+
+    @property
     def reference_index(self) -> int:
         """Index of the current reference frame (-1 before the first frame)."""
         return self._ref_index

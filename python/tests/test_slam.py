@@ -412,7 +412,9 @@ def test_cli_slam_tracking_fails_throughout(loop_dir, tmp_path, capsys):
     assert code == 0, err
     assert "tracking failed on all 19 frames after the first" in err
     assert len(read_trajectory(out)) == 20
-    assert len(read_g2o(tmp_path / "fail.txt.g2o")) == 20
+    # A failed frame is never chained nor made a keyframe (it is tracked again from the last
+    # good reference), so the graph keeps the first keyframe only, and it is still written.
+    assert len(read_g2o(tmp_path / "fail.txt.g2o")) == 1
 
 
 def test_cli_slam_unwritable_graph_fails_before_tracking(loop_dir, tmp_path, capsys):

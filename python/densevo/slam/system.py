@@ -332,6 +332,8 @@ class Slam:
         if r.status == "first":
             T_world = r.T_world_cam
         else:
+            if r.reference_index not in self._kf_of_index:
+                self._adopt_lost_reference(r.reference_index)
             ref_kf = self._kf_of_index[r.reference_index]
             T_world = orthonormalized(self.graph.pose(ref_kf) @ _inverse(r.T_cur_ref))
             if r.ok and ref_kf not in self._entropy:
@@ -353,6 +355,22 @@ class Slam:
                 self._frames[kf.id] = frame
             self._submit(kf.id)
         return out
+
+    def _adopt_lost_reference(self, index: int) -> None:
+        """The odometry, lost since its last good frame, re-started from the newest failed
+        frame (its pose only predicted: the first view of a new place after a jump). That frame
+        becomes a keyframe, linked to its own reference by a prediction edge, so that a loop
+        edge can anchor it later."""
+        lost = next(x for x in reversed(self._results) if x.index == index)
+        kf = self.graph.add_keyframe(lost.index, lost.timestamp, lost.T_world_cam,
+                                     T_odom_kf=lost.T_world_cam)
+        self._kf_of_index[lost.index] = kf.id
+        self.graph.add_edge(Edge(self._kf_of_index[lost.reference_index], kf.id, lost.T_cur_ref,
+                                 self._failed_covariance, "prediction"))
+        frame = self._odometry.reference_frame
+        if frame is not None:
+            self._frames[kf.id] = frame
+        self._submit(kf.id)
 
     # -- back end --------------------------------------------------------------------------------
 
