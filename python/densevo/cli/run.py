@@ -150,6 +150,14 @@ def track_and_report(
         progress.close()
 
     done_index = run.next_index if run is not None else state["next"]
+    if interrupted_by_keyboard:
+        # The interrupt may land between writing a frame's rows and on_frame: count what the
+        # frames file holds, which is what --resume continues from.
+        try:
+            rows = dio.read_frames(frames_path)[1]
+            done_index = max(done_index, rows[-1].index + 1) if rows else done_index
+        except (InputError, OSError):
+            pass
     if interrupted_by_keyboard or (run is not None and run.interrupted):
         err.write(
             f"densevo: interrupted after {done_index} of {total} frames (trajectory so far: "
