@@ -80,11 +80,7 @@ void accumulateWeightedBlock(const float* w, const float* wr, const float* const
   constexpr int L = 16;
   const std::size_t lanes_end = n / L * L;
   alignas(64) float acc[27][L];
-  for (int half = 0; half < 2; ++half) {
-    accumulateRows<0, 5>(w, wr, J, lanes_end, half, acc);
-    accumulateRows<1, 4>(w, wr, J, lanes_end, half, acc);
-    accumulateRows<2, 3>(w, wr, J, lanes_end, half, acc);
-  }
+  kAccumulateLanes.get()(w, wr, J, lanes_end, &acc[0][0]);
   for (int k = 0; k < 27; ++k) {
     float t = 0;
     for (int l = 0; l < L; ++l) t += acc[k][l];
