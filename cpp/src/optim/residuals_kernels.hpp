@@ -1,26 +1,52 @@
 /// @file residuals_kernels.hpp
-/// Signature of the dispatched kernel of residuals.cpp (raw pointers and C types only:
+/// Signatures of the dispatched kernels of residuals.cpp (raw pointers and C types only:
 /// included by residuals_avx2.cpp, see simd/simd.hpp).
 #pragma once
 
 #include <stddef.h>
+#include <stdint.h>
 
 namespace densevo {
 namespace kernels {
 
-/// Bilinear lookups in an image of Texel4 (4 floats per texel, `stride` texels per row) at
-/// (U[i], V[i]) for i = idx[k] (i = k when idx is null), k in [0, m); every lookup inside the
-/// image (0 <= x < width - 1, 0 <= y < height - 1). Writes channel 0 to S0[k] and channels 1
-/// and 2 times fx and fy to SU[k] and SV[k]. Per channel, with T00, T01 the texels of the upper
-/// row and T10, T11 of the lower one and (ax, ay) the fractional position:
-///   top = ((1 - ax) T00, ax T01), mix = top + ay (bottom - top), value = mix.lo + mix.hi,
-/// with one rounding for ay (bottom - top) + top where FMA is used (AVX2), two otherwise.
-using SampleTexelsFn = void (*)(const float* texels, ptrdiff_t stride, const float* U, const float* V,
-                                const int* idx, int m, float fx, float fy, float* S0, float* SU, float* SV);
+/// What the evaluation of one term reads, as plain values: the reference points (x, y, z and
+/// the reference intensity, indexed by point), the current image of Texel4 (4 floats per
+/// texel, `stride` texels per row, width x height; texels may be null when the image is
+/// empty), the rotation R (row-major) and translation t of T_cur_ref, the intrinsics and the
+/// minimum depth of a warped point.
+struct ResidualInput {
+  const float* x;
+  const float* y;
+  const float* z;
+  const float* intensity;
+  const float* texels;
+  ptrdiff_t stride;
+  int width;
+  int height;
+  float R[9];
+  float t[3];
+  float fx, fy, cx, cy, zmin;
+};
 
+/// Residuals and Jacobian rows of the reference points [begin, end) (residuals.cpp, evaluated
+/// in blocks of 128 points: warp, bilinear lookups of the points inside the image, residual and
+/// Jacobian of the valid ones), written compactly to r[k], j[0..5][k] and point[k] (the index
+/// of the reference point) for k < the returned count. The lookup of the four channels at
+/// (x, y), with T00, T01 the texels of the upper row, T10, T11 of the lower one and (ax, ay)
+/// the fractional position: top = ((1 - ax) T00, ax T01), mix = top + ay (bottom - top),
+/// value = mix.lo + mix.hi, with one rounding for ay (bottom - top) + top where FMA is used
+/// (AVX2), two otherwise; everything else is the same operations in both kernel sets.
+/// Written once in residuals_rows.inc.
+using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
+                                       int32_t* point);
+
+namespace generic {
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
+}  // namespace generic
 namespace avx2 {
-void sampleTexels(const float* texels, ptrdiff_t stride, const float* U, const float* V, const int* idx, int m,
-                  float fx, float fy, float* S0, float* SU, float* SV);
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
 }  // namespace avx2
 
 }  // namespace kernels

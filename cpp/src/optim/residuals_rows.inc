@@ -1,0 +1,198 @@
+// The blocked evaluation of the photometric and depth terms (residuals_kernels.hpp), written
+// once and compiled twice: by residuals.cpp for the build's baseline (kernels::generic) and by
+// residuals_avx2.cpp with -mavx2 -mfma (kernels::avx2), so that the AVX2 path is one call per
+// range of points with the warp, the lookups and the Jacobians inlined together. No include
+// guard: the includer defines DENSEVO_ROWS_NAMESPACE first and has included
+// residuals_kernels.hpp and simd.hpp. C code only (no std::), see simd.hpp.
+#ifndef DENSEVO_ROWS_NAMESPACE
+#error "define DENSEVO_ROWS_NAMESPACE before including residuals_rows.inc"
+#endif
+
+namespace densevo {
+namespace kernels {
+namespace DENSEVO_ROWS_NAMESPACE {
+namespace {
+
+using namespace simd::DENSEVO_SIMD_ISA;
+
+/// False for infinities and NaN (x - x is NaN for both).
+inline bool finite(float x) { return x - x == 0.f; }
+
+/// Bilinear lookups at (U[i], V[i]) for i = idx[k] (i = k when idx is null), k < m, all inside
+/// the image: channel 0 to S0[k], channels 1 and 2 times fx and fy to SU[k] and SV[k]. The two
+/// texels of a row are one 8-float load, so a lookup is two loads, two multiplies, one
+/// multiply-add and one add of the halves.
+inline void sampleTexels(const float* texels, ptrdiff_t stride, const float* U, const float* V, const int* idx, int m,
+                         float fx, float fy, float* S0, float* SU, float* SV) {
+  for (int k = 0; k < m; ++k) {
+    const int i = idx ? idx[k] : k;
+    const float x = U[i], y = V[i];
+    const int x0 = static_cast<int>(x);
+    const int y0 = static_cast<int>(y);
+    const float ax = x - static_cast<float>(x0);
+    const float ay = y - static_cast<float>(y0);
+    const float* r0 = texels + 4 * (static_cast<ptrdiff_t>(y0) * stride + x0);
+    const float* r1 = r0 + 4 * stride;
+    const F8 wx = halves(1.f - ax, ax);
+    const F8 top = mul(load8(r0), wx);  // (1-ax) T00 | ax T01
+    const F8 bot = mul(load8(r1), wx);  // (1-ax) T10 | ax T11
+    float out[4];
+    store4(out, addHalves(fmadd(sub(bot, top), set1(ay), top)));
+    S0[k] = out[0];
+    SU[k] = out[1] * fx;
+    SV[k] = out[2] * fy;
+  }
+}
+
+/// Phase C over q valid points: residual and Jacobian row from the warped point
+/// p = (PX, PY, PZ), the reference point P = (X, Y, Z), the sampled value S0 and the gradient
+/// (SU, SV) already scaled by the focal lengths. Photometric (kDepth false):
+/// r = I1 - I2(pi(p)), a = -grad I2 dpi/dp; depth: r = Z2(pi(p)) - p_z, a = grad Z2 dpi/dp - e_z;
+/// J = [R^T a; P x R^T a]. Restrict pointers so that the loop vectorises (the arrays never
+/// overlap).
+template <bool kDepth>
+inline void jacobianPhase(int q, const float* __restrict Rm, const float* __restrict X, const float* __restrict Y,
+                          const float* __restrict Z, const float* __restrict PX, const float* __restrict PY,
+                          const float* __restrict PZ, const float* __restrict I1, const float* __restrict S0,
+                          const float* __restrict SU, const float* __restrict SV, float* __restrict outr,
+                          float* __restrict j0, float* __restrict j1, float* __restrict j2, float* __restrict j3,
+                          float* __restrict j4, float* __restrict j5) {
+  const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
+  const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
+  for (int k = 0; k < q; ++k) {
+    const float iz = 1.f / PZ[k];
+    const float gu = SU[k], gv = SV[k];
+    float a0, a1, a2, r;
+    if (kDepth) {
+      a0 = gu * iz;
+      a1 = gv * iz;
+      a2 = -(gu * PX[k] + gv * PY[k]) * iz * iz - 1.f;
+      r = S0[k] - PZ[k];
+    } else {
+      a0 = -gu * iz;
+      a1 = -gv * iz;
+      a2 = (gu * PX[k] + gv * PY[k]) * iz * iz;
+      r = I1[k] - S0[k];
+    }
+    const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
+    const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
+    const float b2 = r02 * a0 + r12 * a1 + r22 * a2;
+    const float x = X[k], y = Y[k], z = Z[k];
+    outr[k] = r;
+    j0[k] = b0;
+    j1[k] = b1;
+    j2[k] = b2;
+    j3[k] = y * b2 - z * b1;
+    j4[k] = z * b0 - x * b2;
+    j5[k] = x * b1 - y * b0;
+  }
+}
+
+/// The evaluation in blocks of kBlock reference points:
+///  A. warp every point, p = R P + t, and its pixel (u, v) -- straight-line code over the
+///     block that vectorises -- and list the points whose lookup stays inside the image;
+///  B. the bilinear lookups of those points (gathers, scalar);
+///  C. residual and Jacobian of the valid ones -- again straight-line code over contiguous
+///     arrays -- written compactly to the output.
+template <bool kDepth>
+size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float* out_r, float* const* out_j,
+                       int32_t* out_point) {
+  constexpr int kBlock = 128;
+  const float* texels = in.texels;
+  const ptrdiff_t stride = in.stride;
+  const float umax = static_cast<float>(in.width - 2), vmax = static_cast<float>(in.height - 2);
+  const float* Rm = in.R;
+  const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
+  const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
+  const float t0 = in.t[0], t1 = in.t[1], t2 = in.t[2];
+  const float fx = in.fx, fy = in.fy, cx = in.cx, cy = in.cy, zmin = in.zmin;
+  size_t k_out = 0;
+
+  alignas(64) float U[kBlock], V[kBlock], PX[kBlock], PY[kBlock], PZ[kBlock];
+  alignas(64) int valid[kBlock];
+  alignas(64) int idx[kBlock];
+  alignas(64) float S0[kBlock], SU[kBlock], SV[kBlock];
+  // Valid points gathered contiguously, so that phase C reads plain arrays and vectorises.
+  alignas(64) float CX[kBlock], CY[kBlock], CZ[kBlock], CPX[kBlock], CPY[kBlock], CPZ[kBlock], CI[kBlock];
+
+  for (size_t s = begin; s < end; s += kBlock) {
+    const int n = end - s < static_cast<size_t>(kBlock) ? static_cast<int>(end - s) : kBlock;
+    const float* X = in.x + s;
+    const float* Y = in.y + s;
+    const float* Z = in.z + s;
+    const float* I1 = in.intensity + s;
+    // A. warp (vectorised).
+    for (int l = 0; l < n; ++l) {
+      const float px = r00 * X[l] + r01 * Y[l] + r02 * Z[l] + t0;
+      const float py = r10 * X[l] + r11 * Y[l] + r12 * Z[l] + t1;
+      const float pz = r20 * X[l] + r21 * Y[l] + r22 * Z[l] + t2;
+      const float iz = 1.f / pz;
+      const float u = fx * px * iz + cx;
+      const float v = fy * py * iz + cy;
+      PX[l] = px;
+      PY[l] = py;
+      PZ[l] = pz;
+      U[l] = u;
+      V[l] = v;
+      // One pixel of margin: the gradient images are zero on their border. NaN fails.
+      valid[l] = (pz > zmin) & (u >= 1.f) & (v >= 1.f) & (u < umax) & (v < vmax);
+    }
+    int m = 0;
+    for (int l = 0; l < n; ++l) {
+      idx[m] = l;
+      m += valid[l];
+    }
+    float* const r = out_r + k_out;
+    float* const j[6] = {out_j[0] + k_out, out_j[1] + k_out, out_j[2] + k_out,
+                         out_j[3] + k_out, out_j[4] + k_out, out_j[5] + k_out};
+    int32_t* const pt = out_point + k_out;
+    if (!kDepth && m == n) {
+      // Every point of the block projects inside (the common case): the photometric lookups
+      // cannot fail, so phase C reads the block's own arrays and nothing is copied.
+      sampleTexels(texels, stride, U, V, nullptr, n, fx, fy, S0, SU, SV);
+      jacobianPhase<kDepth>(n, Rm, X, Y, Z, PX, PY, PZ, I1, S0, SU, SV, r, j[0], j[1], j[2], j[3], j[4], j[5]);
+      for (int k = 0; k < n; ++k) pt[k] = static_cast<int32_t>(s) + k;
+      k_out += static_cast<size_t>(n);
+      continue;
+    }
+    // B. lookups (gathers), then the valid ones (for the depth term: finite samples) moved to
+    //    the front, with their reference and warped points.
+    sampleTexels(texels, stride, U, V, idx, m, fx, fy, S0, SU, SV);
+    int q = 0;
+    for (int k = 0; k < m; ++k) {
+      const int l = idx[k];
+      if (kDepth && !(finite(S0[k]) && finite(SU[k]) && finite(SV[k]))) continue;
+      idx[q] = l;
+      S0[q] = S0[k];
+      SU[q] = SU[k];
+      SV[q] = SV[k];
+      CX[q] = X[l];
+      CY[q] = Y[l];
+      CZ[q] = Z[l];
+      CPX[q] = PX[l];
+      CPY[q] = PY[l];
+      CPZ[q] = PZ[l];
+      if (!kDepth) CI[q] = I1[l];
+      ++q;
+    }
+    // C. residuals and Jacobians (vectorised over the valid points).
+    jacobianPhase<kDepth>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, r, j[0], j[1], j[2], j[3], j[4], j[5]);
+    for (int k = 0; k < q; ++k) pt[k] = static_cast<int32_t>(s) + idx[k];
+    k_out += static_cast<size_t>(q);
+  }
+  return k_out;
+}
+
+}  // namespace
+
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point) {
+  return evaluateBlocked<false>(in, begin, end, r, j, point);
+}
+
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point) {
+  return evaluateBlocked<true>(in, begin, end, r, j, point);
+}
+
+}  // namespace DENSEVO_ROWS_NAMESPACE
+}  // namespace kernels
+}  // namespace densevo
