@@ -19,36 +19,40 @@ namespace {
 /// the build's baseline).
 const simd::Kernel<kernels::AccumulateLanesFn> kAccumulateLanes{
     &kernels::generic::accumulateLanes, DENSEVO_AVX2_KERNEL(kernels::avx2::accumulateLanes)};
+/// The weights and cost lanes of a block (accumulate_rows.inc).
+const simd::Kernel<kernels::WeighResidualsFn> kWeighResiduals{
+    &kernels::generic::weighResiduals, DENSEVO_AVX2_KERNEL(kernels::avx2::weighResiduals)};
+
+static_assert(static_cast<int>(WeightFunction::L2) == 0 && static_cast<int>(WeightFunction::Huber) == 1 &&
+                  static_cast<int>(WeightFunction::Laplace) == 2 && static_cast<int>(WeightFunction::Cauchy) == 3 &&
+                  static_cast<int>(WeightFunction::Tukey) == 4 && static_cast<int>(WeightFunction::StudentT) == 5,
+              "kernels::weighResiduals numbers the weight functions in this order");
 
 // ---- Blocked accumulation ------------------------------------------------------------------
 
 /// accumulateNormalEquations with the weight kernel K. Lanes of 16 residuals are summed
 /// separately (the loops over lanes vectorise); each block of 1024 residuals is summed in float
-/// and added to the double accumulator. The weights of a block are formed first; then the
-/// dispatched kernel sums the lanes of the normal equations (accumulate_kernels.hpp).
+/// and added to the double accumulator. The dispatched kernels form the weights of a block
+/// and sum the lanes of the normal equations (accumulate_kernels.hpp); the loss kernel K
+/// weighs the tail.
 template <class K>
-void accumulateK(const float* r, const float* const* Jc, std::size_t n, float sigma, K kern, double term_weight,
-                 NormalEquations& ne) {
+void accumulateK(const float* r, const float* const* Jc, std::size_t n, float sigma, K kern,
+                 const RobustWeight& weight, double term_weight, NormalEquations& ne) {
   constexpr int L = 16;
   constexpr std::size_t kBlock = 1024;
   const float inv = 1.f / sigma;
   const float scale = static_cast<float>(term_weight) * inv * inv;
   alignas(64) float w[kBlock], wr[kBlock];
   const kernels::AccumulateLanesFn lanes = kAccumulateLanes.get();
+  const kernels::WeighResidualsFn weigh = kWeighResiduals.get();
+  const int type = static_cast<int>(weight.type);
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t end = std::min(n, s + kBlock);
     const std::size_t lanes_end = (end - s) / L * L;  // residuals in whole groups of L
     alignas(64) float acc[27][L];
     alignas(64) float cost[L] = {};
     const float* R = r + s;
-    for (std::size_t i = 0; i < lanes_end; i += L) {
-      for (int l = 0; l < L; ++l) {
-        const float u = R[i + l] * inv;
-        w[i + l] = kern.weight(u) * scale;
-        wr[i + l] = w[i + l] * R[i + l];
-        cost[l] += kern.rho(u);
-      }
-    }
+    weigh(type, weight.param, R, lanes_end, inv, scale, w, wr, cost);
     const float* J[6] = {Jc[0] + s, Jc[1] + s, Jc[2] + s, Jc[3] + s, Jc[4] + s, Jc[5] + s};
     lanes(w, wr, J, lanes_end, &acc[0][0]);
     float packed[27];
@@ -112,7 +116,7 @@ double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight
 
 void accumulateNormalEquations(const float* r, const float* const* J, std::size_t n, float sigma,
                                const RobustWeight& weight, double term_weight, NormalEquations& ne) {
-  kernels::dispatch(weight, [&](auto kern) { accumulateK(r, J, n, sigma, kern, term_weight, ne); });
+  kernels::dispatch(weight, [&](auto kern) { accumulateK(r, J, n, sigma, kern, weight, term_weight, ne); });
 }
 
 NormalEquations accumulateChunks(const ResidualBuffer& buf, const Chunks& chunks, const std::size_t* counts,

@@ -1,5 +1,5 @@
 /// @file accumulate_kernels.hpp
-/// Signature of the dispatched kernel of accumulate.cpp (raw pointers and C types only:
+/// Signatures of the dispatched kernels of accumulate.cpp (raw pointers and C types only:
 /// included by accumulate_avx2.cpp, see simd/simd.hpp).
 #pragma once
 
@@ -17,11 +17,24 @@ namespace kernels {
 /// Written once in accumulate_rows.inc.
 using AccumulateLanesFn = void (*)(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
 
+/// The IRLS weights and the robust cost of the first n residuals of a block (n a multiple of
+/// 16): with u = r[i] inv, w[i] = weight(u) scale and wr[i] = w[i] r[i], and cost[l] is
+/// incremented by rho(u) for the residuals i = l (mod 16), in residual order. type is the
+/// WeightFunction (robust.hpp) as an int, param its parameter; the loss kernels are those of
+/// robust_losses.inc, so both kernel sets give the same bits (no fusion). Written once in
+/// accumulate_rows.inc.
+using WeighResidualsFn = void (*)(int type, float param, const float* r, size_t n, float inv, float scale, float* w,
+                                  float* wr, float* cost);
+
 namespace generic {
 void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
+void weighResiduals(int type, float param, const float* r, size_t n, float inv, float scale, float* w, float* wr,
+                    float* cost);
 }  // namespace generic
 namespace avx2 {
 void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
+void weighResiduals(int type, float param, const float* r, size_t n, float inv, float scale, float* w, float* wr,
+                    float* cost);
 }  // namespace avx2
 
 }  // namespace kernels

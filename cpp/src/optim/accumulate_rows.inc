@@ -1,4 +1,4 @@
-// The lane sums of the normal equations (accumulate_kernels.hpp), written once and compiled
+// The IRLS weights and the lane sums of the normal equations (accumulate_kernels.hpp), written once and compiled
 // twice: by accumulate.cpp for the build's baseline (kernels::generic) and by
 // accumulate_avx2.cpp with -mavx2 -mfma (kernels::avx2), with the 8-lane types of simd.hpp
 // (same bits: multiplies and adds, no fusion). No include guard: the includer defines
@@ -13,6 +13,22 @@ namespace DENSEVO_ROWS_NAMESPACE {
 namespace {
 
 using namespace simd::DENSEVO_SIMD_ISA;
+
+// The loss kernels of robust.hpp, with internal linkage in this kernel set.
+#include "densevo/robust/robust_losses.inc"
+
+/// weighResiduals with the loss kernel K: 16 cost lanes, the loop over lanes vectorises.
+template <class K>
+void weighWith(K kern, const float* r, size_t n, float inv, float scale, float* w, float* wr, float* cost) {
+  for (size_t i = 0; i < n; i += 16) {
+    for (int l = 0; l < 16; ++l) {
+      const float u = r[i + l] * inv;
+      w[i + l] = kern.weight(u) * scale;
+      wr[i + l] = w[i + l] * r[i + l];
+      cost[l] += kern.rho(u);
+    }
+  }
+}
 
 /// Rows A and B of the 6x6 normal matrix (entries (A, c >= A), (B, c >= B)) and entries A and
 /// B of the gradient, over the lanes [8 half, 8 half + 8) of every group of 16 residuals among
@@ -52,6 +68,18 @@ void accumulateLanes(const float* w, const float* wr, const float* const* J, siz
     accumulateRowPair<0, 5>(w, wr, J, n, half, acc);
     accumulateRowPair<1, 4>(w, wr, J, n, half, acc);
     accumulateRowPair<2, 3>(w, wr, J, n, half, acc);
+  }
+}
+
+void weighResiduals(int type, float param, const float* r, size_t n, float inv, float scale, float* w, float* wr,
+                    float* cost) {
+  switch (type) {  // the order of WeightFunction (robust.hpp)
+    case 0: return weighWith(L2{}, r, n, inv, scale, w, wr, cost);
+    case 1: return weighWith(Huber{param}, r, n, inv, scale, w, wr, cost);
+    case 2: return weighWith(Laplace{param}, r, n, inv, scale, w, wr, cost);
+    case 3: return weighWith(Cauchy{param}, r, n, inv, scale, w, wr, cost);
+    case 4: return weighWith(Tukey{param}, r, n, inv, scale, w, wr, cost);
+    default: return weighWith(StudentT{param}, r, n, inv, scale, w, wr, cost);
   }
 }
 
