@@ -35,7 +35,9 @@ struct ResidualInput {
 /// (x, y), with T00, T01 the texels of the upper row, T10, T11 of the lower one and (ax, ay)
 /// the fractional position: top = ((1 - ax) T00, ax T01), mix = top + ay (bottom - top),
 /// value = mix.lo + mix.hi, with one rounding for ay (bottom - top) + top where FMA is used
-/// (AVX2), two otherwise; everything else is the same operations in both kernel sets.
+/// (AVX2), two otherwise; the residuals and Jacobians of groups of eight valid points use
+/// multiply-adds likewise (fused with AVX2). The warp and the choice of the valid points are
+/// the same operations in both kernel sets (the same points in the same order).
 /// Written once in residuals_rows.inc.
 using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
                                        int32_t* point);

@@ -59,7 +59,40 @@ inline void jacobianPhase(int q, const float* __restrict Rm, const float* __rest
                           float* __restrict j4, float* __restrict j5) {
   const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
   const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
-  for (int k = 0; k < q; ++k) {
+  // Eight points at a time with the multiply-adds of simd.hpp (fused in the AVX2 set, the same
+  // operations as the scalar loop below otherwise); negation as a product by -1, exact.
+  const F8 R00 = set1(r00), R01 = set1(r01), R02 = set1(r02), R10 = set1(r10), R11 = set1(r11), R12 = set1(r12);
+  const F8 R20 = set1(r20), R21 = set1(r21), R22 = set1(r22), one = set1(1.f), minus = set1(-1.f);
+  int k = 0;
+  for (; k + 8 <= q; k += 8) {
+    const F8 iz = div(one, load8(PZ + k));
+    const F8 gu = load8(SU + k), gv = load8(SV + k);
+    const F8 g = fmadd(gu, load8(PX + k), mul(gv, load8(PY + k)));  // gu PX + gv PY
+    F8 a0, a1, a2, r;
+    if (kDepth) {
+      a0 = mul(gu, iz);
+      a1 = mul(gv, iz);
+      a2 = sub(mul(mul(mul(minus, g), iz), iz), one);
+      r = sub(load8(S0 + k), load8(PZ + k));
+    } else {
+      a0 = mul(mul(minus, gu), iz);
+      a1 = mul(mul(minus, gv), iz);
+      a2 = mul(mul(g, iz), iz);
+      r = sub(load8(I1 + k), load8(S0 + k));
+    }
+    const F8 b0 = fmadd(R20, a2, fmadd(R10, a1, mul(R00, a0)));
+    const F8 b1 = fmadd(R21, a2, fmadd(R11, a1, mul(R01, a0)));
+    const F8 b2 = fmadd(R22, a2, fmadd(R12, a1, mul(R02, a0)));
+    const F8 x = load8(X + k), y = load8(Y + k), z = load8(Z + k);
+    store8(outr + k, r);
+    store8(j0 + k, b0);
+    store8(j1 + k, b1);
+    store8(j2 + k, b2);
+    store8(j3 + k, fmadd(y, b2, mul(mul(minus, z), b1)));  // y b2 - z b1
+    store8(j4 + k, fmadd(z, b0, mul(mul(minus, x), b2)));  // z b0 - x b2
+    store8(j5 + k, fmadd(x, b1, mul(mul(minus, y), b0)));  // x b1 - y b0
+  }
+  for (; k < q; ++k) {
     const float iz = 1.f / PZ[k];
     const float gu = SU[k], gv = SV[k];
     float a0, a1, a2, r;
