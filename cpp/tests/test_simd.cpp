@@ -7,6 +7,7 @@
 #include "densevo/optim/align.hpp"
 #include "densevo/optim/covariance.hpp"
 #include "densevo/optim/residuals.hpp"
+#include "densevo/robust/robust.hpp"
 
 #include "test_scene.hpp"
 
@@ -407,6 +408,28 @@ TEST(Kernels, NormalEquationsAreBitIdenticalOnBothKernelSets) {
           H += 0.7 * weight.weight(buf.r[i] * inv) * inv * inv * J * J.transpose();
         }
       EXPECT_LT((H - a.H).cwiseAbs().maxCoeff(), 1e-4 * H.cwiseAbs().maxCoeff());
+    }
+  }
+}
+
+TEST(Kernels, StudentTScalePassIsBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  const EvaluatedLevel L;
+  for (bool depth : {false, true}) {
+    SCOPED_TRACE(depth ? "depth" : "photometric");
+    const ResidualBuffer& buf = depth ? L.depth : L.photometric;
+    const std::size_t n = L.total(depth ? L.counts_d : L.counts_p);
+    ASSERT_GT(n, 100u);
+    // The first residuals of the buffer (chunk 0), plus one too large to square, and an odd
+    // count so that the tail runs.
+    std::vector<float> r(buf.r.begin(), buf.r.begin() + static_cast<std::ptrdiff_t>(std::min<std::size_t>(n, 1001)));
+    r[3] = 1e25f;
+    for (float inv_sigma : {1.f, 20.f, 300.f}) {
+      const double g = withKernels(KernelSet::kGeneric, [&] { return studentTScalePass(r.data(), r.size(), inv_sigma, 5.f); });
+      const double a = withKernels(KernelSet::kAvx2Fma, [&] { return studentTScalePass(r.data(), r.size(), inv_sigma, 5.f); });
+      EXPECT_EQ(0, std::memcmp(&g, &a, sizeof(g))) << g << " " << a;
+      EXPECT_GT(g, 1.0);  // the large residual alone contributes 1
+      EXPECT_LT(g, static_cast<double>(r.size()) + 1e-9);
     }
   }
 }

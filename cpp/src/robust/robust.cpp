@@ -12,6 +12,13 @@
 #include <string>
 #include <vector>
 
+#include "densevo/simd/dispatch.hpp"
+#include "scale_kernels.hpp"
+
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "scale_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
+
 namespace densevo {
 namespace {
 
@@ -25,10 +32,6 @@ constexpr double kMeanAbsToSigma = 1.2533141373155003;
 /// within a factor of a few of the answer, so a fixed-size sample keeps it O(1) in n.
 constexpr std::size_t kStartSamples = 1024;
 
-/// Bound on (r / sigma)^2 inside the t-scale pass: beyond it the residual's term u^2/(nu+u^2)
-/// is 1 in float anyway, and the bound turns an overflowing square (inf) into a finite value
-/// so that inf / inf cannot produce NaN.
-constexpr float kMaxU2 = 1e30f;
 
 std::string formatValue(double v) {
   std::ostringstream os;
@@ -74,24 +77,13 @@ float medianInPlace(std::vector<float>& v, std::size_t m) {
 /// per-element work can be done in float without overflow; the sum is accumulated in double.
 /// The accumulators are kLanes independent lanes (no reordering of a single sum is needed), so
 /// the compiler can vectorise the loop without -ffast-math; the lanes are combined at the end.
+/// The pass as a dispatched kernel (scale_rows.inc; the generic set is that source compiled
+/// for the build's baseline).
+const simd::Kernel<kernels::StudentTPassFn> kStudentTPass{&kernels::generic::studentTPass,
+                                                          DENSEVO_AVX2_KERNEL(kernels::avx2::studentTPass)};
+
 double studentTPass(const float* r, std::size_t n, float inv_sigma, float nu) {
-  constexpr std::size_t kLanes = 8;
-  double acc[kLanes] = {};
-  std::size_t i = 0;
-  for (; i + kLanes <= n; i += kLanes) {
-    for (std::size_t j = 0; j < kLanes; ++j) {
-      const float u = r[i + j] * inv_sigma;
-      const float u2 = std::min(u * u, kMaxU2);
-      acc[j] += static_cast<double>(u2 / (nu + u2));
-    }
-  }
-  double tail = 0.0;
-  for (; i < n; ++i) {
-    const float u = r[i] * inv_sigma;
-    const float u2 = std::min(u * u, kMaxU2);
-    tail += static_cast<double>(u2 / (nu + u2));
-  }
-  return ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail;
+  return kStudentTPass.get()(r, n, inv_sigma, nu);
 }
 
 /// A robust starting scale for the t iteration (see estimateScale); 0 if all residuals are 0.

@@ -1,0 +1,14 @@
+// AVX2 kernel of robust.cpp (see scale_kernels.hpp). Compiled with -mavx2 -mfma and called
+// only on CPUs that have them (simd/dispatch.hpp); includes nothing but the SIMD header and C
+// headers (see pyramid_avx2.cpp).
+#include "scale_kernels.hpp"
+
+#include "densevo/simd/simd.hpp"
+
+#if !DENSEVO_SIMD_HAVE_AVX2
+#error "scale_avx2.cpp must be compiled with -mavx2 -mfma"
+#endif
+
+#define DENSEVO_ROWS_NAMESPACE avx2
+#include "scale_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
