@@ -8,16 +8,8 @@ from pathlib import Path
 from typing import Any, List
 
 from ..errors import InputError
+from .argtypes import positive_int as _positive_int
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 def _count(n: int, noun: str) -> str:

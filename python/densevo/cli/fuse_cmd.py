@@ -11,7 +11,6 @@ Needs the optional extra ``[recon]`` (Open3D); the check comes before any work i
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
@@ -20,18 +19,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..extras import require
+from .argtypes import positive_float as _positive_float
 
 __all__ = ["add_fusion_arguments", "add_parser", "check_fusion_args", "fuse_after_run"]
 
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def add_fusion_arguments(p: argparse.ArgumentParser) -> None:

@@ -26,6 +26,7 @@ from ..io.resume import load_resume_state, run_settings, sidecar_path  # noqa: F
 from ..odometry import FrameResult
 from ..options import OdometryOptions, build_options
 from ..runner import record_sequence
+from .argtypes import positive_float as _positive_float, positive_int as _positive_int
 from . import fuse_cmd, inputs, report, results, viewer_cmd
 from .progress import Progress
 
@@ -226,24 +227,6 @@ def track_and_report(
     return RunOutcome(0, summary, evaluation)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
