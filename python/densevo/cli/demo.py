@@ -15,8 +15,9 @@ from ..errors import DensevoError, InputError
 from ..io import resolve_camera
 from ..options import build_options
 from . import report
+from .argtypes import parse_size, positive_int
 from .run import track_and_report
-from .synth_cmd import _positive_int, parse_size, render
+from .synth_cmd import render
 
 #: The demo fails when the ATE RMSE exceeds this (metres).
 ATE_LIMIT = 0.01
@@ -33,7 +34,7 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
             f"with status 1 if the ATE RMSE exceeds {1000 * ATE_LIMIT:g} mm."
         ),
     )
-    p.add_argument("--frames", type=_positive_int, default=60, help="frames to render (60)")
+    p.add_argument("--frames", type=positive_int, default=60, help="frames to render (60)")
     p.add_argument("--size", type=parse_size, default=(640, 480), help="WxH (640x480)")
     p.add_argument("--seed", type=int, default=0, help="scene and noise seed")
     p.add_argument("--mode", choices=("frame", "keyframe"), default=None,

@@ -4,41 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Tuple
 
 from ..errors import InputError
+from .argtypes import nonnegative_int, parse_size, positive_int
 from .progress import Progress
-
-
-def parse_size(text: str) -> Tuple[int, int]:
-    """``WxH`` (e.g. ``640x480``) as ``(width, height)``."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not match:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}")
-    w, h = int(match.group(1)), int(match.group(2))
-    if w < 8 or h < 8:
-        raise argparse.ArgumentTypeError(f"image size must be at least 8x8, got {text!r}")
-    return w, h
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    value = _nonnegative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 def render(out: Path, frames: int, motion: str, dynamic: bool, brightness: bool, seed: int,
@@ -71,17 +43,17 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
         ),
     )
     p.add_argument("out", type=Path, help="output folder (created; must be empty)")
-    p.add_argument("--frames", type=_positive_int, default=300, help="frames at 30 Hz (300)")
+    p.add_argument("--frames", type=positive_int, default=300, help="frames at 30 Hz (300)")
     p.add_argument("--motion", choices=("slow", "fast", "loop"), default="slow",
                    help="slow: 0.25 m/s, 12.5 deg/s; fast: 1 m/s, 40 deg/s; loop: a closed "
                         "path back to the first pose at the last frame")
     p.add_argument("--dynamic", action="store_true", help="add an independently moving box")
     p.add_argument("--brightness", action="store_true",
                    help="ramp the global exposure over the sequence")
-    p.add_argument("--seed", type=_nonnegative_int, default=0, help="scene and noise seed")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="scene and noise seed")
     p.add_argument("--size", type=parse_size, default=(640, 480), help="WxH (640x480)")
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
-    p.add_argument("--supersample", type=_positive_int, default=2,
+    p.add_argument("--supersample", type=positive_int, default=2,
                    help="colour samples per pixel along each axis (2; 1 renders 4x faster)")
     p.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
