@@ -167,6 +167,15 @@ TARGET_L0 = ("densevo_photo_l0", "opencv_rgb", 1.0 / 3.0)
 TARGET_L1 = ("densevo_photo_l1", "opencv_rgb", 1.0 / 8.0)
 #: Thread-scaling target: densevo_photo_l0 with 2 threads at least this much faster than with 1.
 TARGET_SPEEDUP = 1.7
+#: The default configuration (``densevo run`` in frame mode) and its targets: time per frame
+#: against OpenCV RGB (1 thread), that of ``finest_level = 1``, and the ATE bounds (metres).
+TARGET_DEFAULT = ("densevo_odometry_frame", "opencv_rgb", 1.0 / 6.0)
+TARGET_DEFAULT_L1 = ("densevo_photo_l1", "opencv_rgb", 1.0 / 15.0)
+TARGET_ATE_BOUNDS = {"fr1_rpy": 0.034, "fr1_xyz": 0.005}
+TARGET_MAX_FAILED = {"fr1_rpy": 1}
+#: Synthetic variants on which the default must be no worse than the best peer.
+TARGET_VARIANTS = ("synth_lowcontrast", "synth_smooth", "synth_exposure", "synth_brightness",
+                   "synth_dynamic")
 #: The memory run counts as flat when the resident size after the last frame exceeds the one
 #: after 100 frames (allocator and caches warmed up) by less than this share.
 MEMORY_FLAT_GROWTH = 0.05
@@ -591,7 +600,44 @@ def compute_targets(data: dict) -> dict:
         "l1": _speed_target(data, *TARGET_L1),
         "threads": _thread_target(data),
         "memory": _memory_target(data),
+        "default": _default_target(data),
     }
+
+
+def _default_target(data: dict) -> List[dict]:
+    """Per sequence: the default configuration's time against OpenCV RGB and that of
+    ``finest_level = 1``, its ATE and failures against the bounds, or against the best peer on
+    the synthetic variants."""
+    method, ref, limit = TARGET_DEFAULT
+    l1, _, limit_l1 = TARGET_DEFAULT_L1
+    rows = []
+    speed = {r["sequence"]: r for r in _speed_target(data, method, ref, limit)}
+    speed_l1 = {r["sequence"]: r for r in _speed_target(data, l1, ref, limit_l1)}
+    for s in data["sequences"]:
+        seq = s["name"]
+        a, b = speed.get(seq, {}), speed_l1.get(seq, {})
+        row = {"sequence": seq, "missing": list(a.get("missing", []))}
+        for key in ("ratio_wall", "ratio_cpu", "pass_wall", "pass_cpu", "wall_ms", "ref_wall_ms",
+                    "same_run", "ate_m", "best_peer", "best_peer_ate_m"):
+            if key in a:
+                row[key] = a[key]
+        for key in ("ratio_wall", "ratio_cpu", "pass_wall", "pass_cpu", "wall_ms"):
+            if key in b:
+                row[f"l1_{key}"] = b[key]
+        r = _ok_row(data["results"], seq, method)
+        if r is not None:
+            row["failures"] = r["metrics"].get("failures")
+        ate = row.get("ate_m")
+        if seq in TARGET_ATE_BOUNDS and ate is not None and math.isfinite(ate):
+            row["ate_bound_m"] = TARGET_ATE_BOUNDS[seq]
+            row["ate_ok"] = bool(ate <= TARGET_ATE_BOUNDS[seq])
+        elif seq in TARGET_VARIANTS and "ate_ok" in a:
+            row["ate_ok"] = a["ate_ok"]
+        if seq in TARGET_MAX_FAILED and row.get("failures") is not None:
+            row["max_failed"] = TARGET_MAX_FAILED[seq]
+            row["failed_ok"] = bool(row["failures"] <= TARGET_MAX_FAILED[seq])
+        rows.append(row)
+    return rows
 
 
 def _verdict(ok: Optional[bool], same_run: bool = True) -> str:
@@ -793,7 +839,58 @@ def _targets(data: dict) -> str:
                    "memory run existed).")
     else:
         out.append(f"No result: {m['status']}. {m.get('message', '')}".rstrip())
+    out.append("")
+    out += _default_section(t["default"], len(data["sequences"]))
     return "\n".join(out)
+
+
+def _default_section(rows: List[dict], total: int) -> List[str]:
+    method, ref, limit = TARGET_DEFAULT
+    l1, _, limit_l1 = TARGET_DEFAULT_L1
+    bounds = ", ".join(f"`{k}` <= {1000 * v:g} mm" for k, v in TARGET_ATE_BOUNDS.items())
+    out = [f"**(e) The default configuration** ({peers.label(method)}, what `densevo run` does): "
+           f"at most 1/{1 / limit:g} of {peers.label(ref)}'s time per frame, and "
+           f"{peers.label(l1)} (`finest_level = 1`) at most 1/{1 / limit_l1:g}; ATE {bounds}, "
+           f"at most {TARGET_MAX_FAILED.get('fr1_rpy')} failed frame on `fr1_rpy`, and no worse "
+           "than the best peer row on the synthetic variants ("
+           + ", ".join(f"`{v}`" for v in TARGET_VARIANTS) + ").\n",
+           f"| sequence | default ms | ratio wall / CPU | <= 1/{1 / limit:g} | level 1 ratio wall "
+           f"/ CPU | <= 1/{1 / limit_l1:g} | ATE | failed | target ATE | met |",
+           "|---|---:|---:|---|---:|---|---:|---:|---|---|"]
+    for r in rows:
+        same = r.get("same_run", True)
+        if "ate_bound_m" in r:
+            target = f"<= {_mm(r['ate_bound_m'])}"
+        elif "best_peer" in r and r["sequence"] in TARGET_VARIANTS:
+            target = f"<= {_best_peer_text(r)}"
+        else:
+            target = "-"
+        failed = "-" if r.get("failures") is None else str(r["failures"])
+        if "max_failed" in r:
+            failed += f" (<= {r['max_failed']})"
+        met = [v for v in (r.get("ate_ok"), r.get("failed_ok")) if v is not None]
+        out.append(
+            f"| `{r['sequence']}` | {_fmt(r.get('wall_ms'), 1)} "
+            f"| {_fmt(r.get('ratio_wall'), 3)} / {_fmt(r.get('ratio_cpu'), 3)} "
+            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
+            f"| {_fmt(r.get('l1_ratio_wall'), 3)} / {_fmt(r.get('l1_ratio_cpu'), 3)} "
+            f"| {_verdict(r.get('l1_pass_wall'), same)} / {_verdict(r.get('l1_pass_cpu'), same)} "
+            f"| {_mm(r.get('ate_m'))} | {failed} | {target} "
+            f"| {_verdict(all(met)) if met else '-'} |")
+
+    def count(key):
+        have = [r for r in rows if key in r]
+        return sum(1 for r in have if r[key]), len(have)
+
+    pw, nw = count("pass_wall")
+    p1, n1 = count("l1_pass_wall")
+    acc = [r for r in rows if "ate_ok" in r or "failed_ok" in r]
+    pa = sum(1 for r in acc if all(r.get(k, True) for k in ("ate_ok", "failed_ok")))
+    out.append("")
+    out.append(f"Default time ratio met on {pw} of {nw} sequences, level 1 on {p1} of {n1} (wall "
+               f"time); accuracy targets met on {pa} of {len(acc)} sequences."
+               + _missing_text(rows, total))
+    return out
 
 
 def _missing_text(rows: List[dict], total: int) -> str:
@@ -909,7 +1006,8 @@ def _command(data: dict) -> str:
     quick = bool(a.get("quick"))
     if quick:
         parts.append("--quick")
-    if list(a.get("sequences", [])) != list(sequences.ALL_SEQUENCES):
+    if list(a.get("sequences", [])) not in (list(sequences.ALL_SEQUENCES),
+                                            [n for n in sequences.ALL_SEQUENCES if n != "fr1_rpy"]):
         parts.append("--sequences " + " ".join(a["sequences"]))
     if list(a.get("methods", [])) != list(peers.ALL_METHODS):
         parts.append("--methods " + " ".join(a["methods"]))

@@ -783,9 +783,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--quick", action="store_true",
                    help="fast check: 30-frame synthetic sequences, 1 thread only")
-    p.add_argument("--sequences", nargs="+", default=list(sequences.ALL_SEQUENCES),
+    p.add_argument("--sequences", nargs="+", default=sequences.default_sequences(),
                    choices=list(sequences.ALL_SEQUENCES), metavar="SEQ",
-                   help=f"sequences to run, from {list(sequences.ALL_SEQUENCES)}")
+                   help=f"sequences to run, from {list(sequences.ALL_SEQUENCES)}; fr1_rpy needs "
+                        "$DENSEVO_FR1_RPY (its folder) or $DENSEVO_DATA (the folder holding "
+                        "rgbd_dataset_freiburg1_rpy) and is in the default when it is found")
     p.add_argument("--methods", nargs="+", default=list(peers.ALL_METHODS),
                    choices=list(peers.ALL_METHODS), metavar="METHOD",
                    help=f"methods to run, from {list(peers.ALL_METHODS)}")

@@ -230,3 +230,33 @@ def test_the_report_says_which_jobs_ran_alone(report):
     data["runs"][1]["alone_methods"] = data["runs"][0]["alone_methods"] = sorted(
         {r["method"] for r in data["results"]})
     assert "Every 1-thread job ran alone" in report._targets(report.validate_rows(data)[0])
+
+
+def test_default_configuration_targets(report):
+    """(e): the default's time against OpenCV RGB (<= 1/6) and level 1's (<= 1/15), the ATE
+    bounds on fr1 and the best-peer comparison on a synthetic variant."""
+    seqs = [{"name": "fr1_rpy", "frames": 6, "description": "rpy"},
+            {"name": "synth_exposure", "frames": 6, "description": "exposure"}]
+    failed_twice = row("densevo_odometry_frame", "fr1_rpy", 1, [1] * 6, [9] * 5, ate=0.030)
+    failed_twice["ok"] = [True, False, True, False, True]
+    failed_twice["metrics"]["failures"] = 2
+    r = [
+        failed_twice,
+        row("densevo_photo_l1", "fr1_rpy", 1, [1] * 6, [5] * 5, ate=0.040),
+        row("opencv_rgb", "fr1_rpy", 1, [5] * 6, [85] * 5, ate=0.050),
+        row("densevo_odometry_frame", "synth_exposure", 1, [1] * 6, [19] * 5, ate=0.004),
+        row("densevo_photo_l1", "synth_exposure", 1, [1] * 6, [5] * 5, ate=0.004),
+        row("opencv_rgb", "synth_exposure", 1, [5] * 6, [85] * 5, ate=0.003),
+    ]
+    data = {"sequences": seqs, "results": r, "arguments": {"threads": [1]}, "runs": [{}]}
+    t = report.compute_targets(report.validate_rows(data)[0])
+    rpy, exposure = t["default"]
+    # 10 ms against 90 ms: within 1/6; level 1 at 6/90 = 1/15 exactly: met (<=).
+    assert rpy["ratio_wall"] == pytest.approx(10.0 / 90.0) and rpy["pass_wall"]
+    assert rpy["l1_ratio_wall"] == pytest.approx(6.0 / 90.0) and rpy["l1_pass_wall"]
+    # 30 mm <= 34 mm, but two failed frames where at most one is allowed.
+    assert rpy["ate_ok"] is True and rpy["failures"] == 2 and rpy["failed_ok"] is False
+    # 20 ms against 90 ms misses 1/6; 4 mm is worse than OpenCV RGB's 3 mm.
+    assert exposure["pass_wall"] is False and exposure["ate_ok"] is False
+    text = report._targets(data)
+    assert "(e) The default configuration" in text and "accuracy targets met on 0 of 2" in text
