@@ -51,6 +51,18 @@ def metric_lines(ev: Evaluation) -> List[str]:
     return lines
 
 
+def write_metrics_and_plots(out: TextIO, ev: Optional[Evaluation], plots: List[Path]) -> None:
+    """The metric lines (or that there is no ground truth) and one line per plot written."""
+    if ev is not None:
+        for line in metric_lines(ev):
+            out.write(line + "\n")
+    else:
+        out.write("no groundtruth.txt: not evaluated\n")
+    for p in plots:
+        out.write(f"plot: {p}\n")
+    out.flush()
+
+
 def errors_plot_path(path: Path) -> Path:
     """``name_errors.png`` next to ``name.png``."""
     return path.with_name(path.stem + "_errors" + (path.suffix or ".png"))

@@ -216,14 +216,7 @@ def track_and_report(
                   f"{frames_path})\n")
         out.write(f"camera: {camera_source}; mode: {options.mode}"
                   f"{', with motion prior' if options.use_prior else ''}\n")
-        if evaluation is not None:
-            for line in report.metric_lines(evaluation):
-                out.write(line + "\n")
-        else:
-            out.write("no groundtruth.txt: not evaluated\n")
-        for p in plots:
-            out.write(f"plot: {p}\n")
-        out.flush()
+        report.write_metrics_and_plots(out, evaluation, plots)
     return RunOutcome(0, summary, evaluation)
 
 

@@ -199,12 +199,5 @@ def run_slam_command(
         out.write(f"trajectory: {traj_path} ({len(results)} poses, optimised; per-frame data: "
                   f"{frames_path}; graph: {graph_path})\n")
         out.write(f"camera: {camera_source}; mode: slam\n")
-        if evaluation is not None:
-            for line in report.metric_lines(evaluation):
-                out.write(line + "\n")
-        else:
-            out.write("no groundtruth.txt: not evaluated\n")
-        for p in plots:
-            out.write(f"plot: {p}\n")
-        out.flush()
+        report.write_metrics_and_plots(out, evaluation, plots)
     return 0
