@@ -24,10 +24,10 @@ void depthFromU16Row(const uint8_t* __restrict src, ptrdiff_t pixel_stride, int 
   float nan;
   memcpy(&nan, &nan_bits, sizeof(nan));
   auto convert = [&](uint16_t raw) {
-    float z = static_cast<float>(raw) * inv_scale;
-    if (raw == 0) z = nan;
-    // Written so that NaN fails the test and becomes missing.
-    return (z >= min_depth && z <= max_depth) ? z : nan;
+    const float z = static_cast<float>(raw) * inv_scale;
+    // Branch-free (bitwise &, one select), so that the loop vectorises; 0 is missing.
+    const int ok = (raw != 0) & (z >= min_depth) & (z <= max_depth);
+    return ok ? z : nan;
   };
   if (pixel_stride == 2) {  // packed: a loop with a constant stride, which vectorises
     for (int x = 0; x < w; ++x) {
