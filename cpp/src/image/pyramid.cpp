@@ -29,8 +29,9 @@ const simd::Kernel<kernels::DepthFromU16RowFn> kDepthFromU16Row{&kernels::generi
                                                                 DENSEVO_AVX2_KERNEL(kernels::avx2::depthFromU16Row)};
 const simd::Kernel<kernels::DownsampleIntensityRowFn> kDownsampleIntensityRow{
     &kernels::generic::downsampleIntensityRow, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
-const simd::Kernel<kernels::GradientRowFn> kGradientRow{&kernels::generic::gradientRow,
-                                                        DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
+/// AVX2: 8 texels per step with the scalar loop's operations (bit-identical); the records
+/// stored whole instead of field by field, which the compiler does not do.
+const simd::Kernel<kernels::GradientRowFn> kGradientRow{nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
@@ -142,7 +143,6 @@ const simd::Kernel<kernels::UndistortIntensityRowFn> kUndistortIntensityRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortIntensityRow)};
 const simd::Kernel<kernels::UndistortDepthRowFn> kUndistortDepthRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortDepthRow)};
-
 /// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
 /// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
 template <class Src>
@@ -515,6 +515,22 @@ Image<float> downsampleDepth(const ImageView<const float>& in, int threads) {
   return out;
 }
 
+namespace {
+
+/// Interior texels [x, w - 1) of a row of valueAndGradient: (value, d/du, d/dv, 0), 4 floats
+/// per pixel, from the row r and its upper and lower neighbours.
+void gradientRow(const float* __restrict r, const float* __restrict up, const float* __restrict dn, int x, int w,
+                 float* __restrict dst) {
+  for (; x < w - 1; ++x) {
+    dst[4 * x] = r[x];
+    dst[4 * x + 1] = 0.5f * (r[x + 1] - r[x - 1]);
+    dst[4 * x + 2] = 0.5f * (dn[x] - up[x]);
+    dst[4 * x + 3] = 0.f;
+  }
+}
+
+}  // namespace
+
 Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
   const int w = in.width, h = in.height;
   Image<Texel4> out(w, h);
@@ -530,7 +546,10 @@ Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
       const float* dn = in.row(y + 1);
       dst[0] = Texel4{{r[0], 0.f, 0.f, 0.f}};
       // The interior without a per-pixel border test, so that it vectorises.
-      kGradientRow.get()(r, up, dn, w, reinterpret_cast<float*>(dst));
+      float* texels = reinterpret_cast<float*>(dst);
+      int x = 1;
+      if (const kernels::GradientRowFn gradient8 = kGradientRow.get()) x = gradient8(r, up, dn, w, texels);
+      gradientRow(r, up, dn, x, w, texels);
       if (w > 1) dst[w - 1] = Texel4{{r[w - 1], 0.f, 0.f, 0.f}};
     }
   });

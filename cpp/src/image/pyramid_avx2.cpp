@@ -90,6 +90,18 @@ int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w) {
   return x;
 }
 
+int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst) {
+  // 0.5 (a - b) as the scalar code writes it; the records are stored whole.
+  const F8 half = set1(0.5f), zero = set1(0.f);
+  int x = 1;
+  for (; x + 8 <= w - 1; x += 8) {
+    const F8 du = mul(half, sub(load8(r + x + 1), load8(r + x - 1)));
+    const F8 dv = mul(half, sub(load8(dn + x), load8(up + x)));
+    storeInterleaved4(dst + 4 * x, load8(r + x), du, dv, zero);
+  }
+  return x;
+}
+
 }  // namespace avx2
 }  // namespace kernels
 }  // namespace densevo

@@ -23,23 +23,24 @@ using UndistortDepthRowFn = int (*)(const float* raw, ptrdiff_t stride, const in
 /// Outputs [0, n) of downsampleDepthRow (n <= w, a multiple of 8) from input rows r0, r1;
 /// returns n.
 using DownsampleDepthRowFn = int (*)(const float* r0, const float* r1, float* dst, int w);
+/// Interior (value, d/du, d/dv, 0) texels of a row r with its upper and lower neighbours up,
+/// dn, from column 1 on, 8 at a time, while a group ends before column w - 1; returns the
+/// column where it stopped.
+using GradientRowFn = int (*)(const float* r, const float* up, const float* dn, int w, float* dst);
 
 /// Row loops compiled once per instruction set from pyramid_rows.inc (the same source, the
 /// same bits): gray from packed 8-bit RGB; depth from uint16 (value * inv_scale, 0 and values
-/// outside [min_depth, max_depth] missing = NaN); 2x2 means; interior (value, d/du, d/dv, 0)
-/// texels of a row with its upper and lower neighbours.
+/// outside [min_depth, max_depth] missing = NaN); 2x2 means.
 using GrayFromRgbRowFn = void (*)(const uint8_t* src, int w, float* dst);
 using DepthFromU16RowFn = void (*)(const uint8_t* src, ptrdiff_t pixel_stride, int w, float inv_scale, float min_depth,
                                    float max_depth, float* dst);
 using DownsampleIntensityRowFn = void (*)(const float* r0, const float* r1, float* dst, int w);
-using GradientRowFn = void (*)(const float* r, const float* up, const float* dn, int w, float* dst);
 
 #define DENSEVO_PYRAMID_ROW_KERNELS                                                                        \
   void grayFromRgbRow(const uint8_t* src, int w, float* dst);                                             \
   void depthFromU16Row(const uint8_t* src, ptrdiff_t pixel_stride, int w, float inv_scale, float min_depth, \
                        float max_depth, float* dst);                                                      \
-  void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w);                        \
-  void gradientRow(const float* r, const float* up, const float* dn, int w, float* dst);
+  void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w);
 namespace generic {
 DENSEVO_PYRAMID_ROW_KERNELS
 }  // namespace generic
@@ -51,6 +52,7 @@ int undistortIntensityRow(const float* raw, ptrdiff_t stride, const int32_t* bas
 int undistortDepthRow(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
                       int u, int width, float* dst, size_t* valid);
 int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w);
+int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst);
 }  // namespace avx2
 #undef DENSEVO_PYRAMID_ROW_KERNELS
 

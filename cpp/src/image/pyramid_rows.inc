@@ -48,17 +48,6 @@ void downsampleIntensityRow(const float* __restrict r0, const float* __restrict 
   for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
 }
 
-void gradientRow(const float* __restrict r, const float* __restrict up, const float* __restrict dn, int w,
-                 float* __restrict dst) {
-  // Interior pixels [1, w-1) of valueAndGradient: (value, d/du, d/dv, 0), 4 floats per pixel.
-  for (int x = 1; x < w - 1; ++x) {
-    dst[4 * x] = r[x];
-    dst[4 * x + 1] = 0.5f * (r[x + 1] - r[x - 1]);
-    dst[4 * x + 2] = 0.5f * (dn[x] - up[x]);
-    dst[4 * x + 3] = 0.f;
-  }
-}
-
 }  // namespace DENSEVO_ROWS_NAMESPACE
 }  // namespace kernels
 }  // namespace densevo

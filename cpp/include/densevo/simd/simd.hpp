@@ -142,6 +142,18 @@ inline void transpose6x8(const F8* a, F8* col) {
   col[6].v = _mm256_permute2f128_ps(u2, u6, 0x31);
   col[7].v = _mm256_permute2f128_ps(u3, u7, 0x31);
 }
+/// Stores the 32 floats (a0, b0, c0, d0, a1, b1, c1, d1, ..., a7, b7, c7, d7) at p: eight
+/// 4-float records from four vectors of fields. Moves only.
+inline void storeInterleaved4(float* p, F8 a, F8 b, F8 c, F8 d) {
+  const __m256 t0 = _mm256_unpacklo_ps(a.v, b.v), t1 = _mm256_unpackhi_ps(a.v, b.v);  // a0 b0 a1 b1 | a4 b4 a5 b5
+  const __m256 t2 = _mm256_unpacklo_ps(c.v, d.v), t3 = _mm256_unpackhi_ps(c.v, d.v);
+  const __m256 r0 = _mm256_shuffle_ps(t0, t2, 0x44), r1 = _mm256_shuffle_ps(t0, t2, 0xEE);  // records 0 | 4, 1 | 5
+  const __m256 r2 = _mm256_shuffle_ps(t1, t3, 0x44), r3 = _mm256_shuffle_ps(t1, t3, 0xEE);  // records 2 | 6, 3 | 7
+  _mm256_storeu_ps(p, _mm256_permute2f128_ps(r0, r1, 0x20));
+  _mm256_storeu_ps(p + 8, _mm256_permute2f128_ps(r2, r3, 0x20));
+  _mm256_storeu_ps(p + 16, _mm256_permute2f128_ps(r0, r1, 0x31));
+  _mm256_storeu_ps(p + 24, _mm256_permute2f128_ps(r2, r3, 0x31));
+}
 
 #else  // scalar fallback: the same operations lane by lane
 
@@ -294,6 +306,14 @@ inline void transpose6x8(const F8* a, F8* col) {
   for (int k = 0; k < 8; ++k) {
     for (int r = 0; r < 6; ++r) col[k].v[r] = a[r].v[k];
     col[k].v[6] = col[k].v[7] = 0.f;
+  }
+}
+inline void storeInterleaved4(float* p, F8 a, F8 b, F8 c, F8 d) {
+  for (int k = 0; k < 8; ++k) {
+    p[4 * k] = a.v[k];
+    p[4 * k + 1] = b.v[k];
+    p[4 * k + 2] = c.v[k];
+    p[4 * k + 3] = d.v[k];
   }
 }
 
