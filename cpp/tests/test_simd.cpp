@@ -228,40 +228,47 @@ TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
   for (int w : {320, 317}) {
     SCOPED_TRACE("width " + std::to_string(w));
     const RawView raw(w, 240, kViewA);
+    // finest_level 1: the distorted frame resamples level 1 straight from the raw images
+    // (undistortToHalf), the pinhole one halves them (halfFromInput).
     for (const PinholeCamera& cam : {distortedCamera(w, 240), test::testCamera(w, 240)}) {
-      SCOPED_TRACE(cam.hasDistortion() ? "distorted" : "pinhole");
-      auto g = withKernels(KernelSet::kGeneric, [&] { return raw.frame(cam); });
-      auto a = withKernels(KernelSet::kAvx2Fma, [&] { return raw.frame(cam); });
-      EXPECT_EQ(g->validDepthRatio(), a->validDepthRatio());
-      for (int l = 0; l < g->maxLevels(); ++l) {
-        SCOPED_TRACE("level " + std::to_string(l));
-        // Levels, gradients and points are built lazily: build each under its own kernels.
-        for (KernelSet set : {KernelSet::kGeneric, KernelSet::kAvx2Fma}) {
-          const RgbdFrame& f = set == KernelSet::kGeneric ? *g : *a;
-          withKernels(set, [&] {
-            f.depthGradient(l);
-            f.intensityGradient(l);
-            f.referencePoints(l, {0.02f, false});
-            f.referencePoints(l, {0.02f, true});
-            return 0;
-          });
+      for (int finest : {0, 1}) {
+        SCOPED_TRACE(std::string(cam.hasDistortion() ? "distorted" : "pinhole") + ", finest_level " +
+                     std::to_string(finest));
+        FrameOptions opt;
+        opt.finest_level = finest;
+        auto g = withKernels(KernelSet::kGeneric, [&] { return raw.frame(cam, opt); });
+        auto a = withKernels(KernelSet::kAvx2Fma, [&] { return raw.frame(cam, opt); });
+        EXPECT_EQ(g->validDepthRatio(), a->validDepthRatio());
+        for (int l = finest; l < g->maxLevels(); ++l) {
+          SCOPED_TRACE("level " + std::to_string(l));
+          // Levels, gradients and points are built lazily: build each under its own kernels.
+          for (KernelSet set : {KernelSet::kGeneric, KernelSet::kAvx2Fma}) {
+            const RgbdFrame& f = set == KernelSet::kGeneric ? *g : *a;
+            withKernels(set, [&] {
+              f.depthGradient(l);
+              f.intensityGradient(l);
+              f.referencePoints(l, {0.02f, false});
+              f.referencePoints(l, {0.02f, true});
+              return 0;
+            });
+          }
+          EXPECT_TRUE(bitIdentical(g->intensity(l), a->intensity(l)));
+          EXPECT_TRUE(bitIdentical(g->depth(l), a->depth(l)));
+          EXPECT_TRUE(bitIdentical(g->intensityGradient(l), a->intensityGradient(l)));
+          EXPECT_TRUE(bitIdentical(g->depthGradient(l), a->depthGradient(l)));
+          for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}}) {
+            const ReferencePoints& pg = g->referencePoints(l, p);
+            const ReferencePoints& pa = a->referencePoints(l, p);
+            EXPECT_TRUE(bitIdenticalVec(pg.x, pa.x) && bitIdenticalVec(pg.y, pa.y) && bitIdenticalVec(pg.z, pa.z) &&
+                        bitIdenticalVec(pg.intensity, pa.intensity) && bitIdenticalVec(pg.u, pa.u) &&
+                        bitIdenticalVec(pg.v, pa.v));
+          }
         }
-        EXPECT_TRUE(bitIdentical(g->intensity(l), a->intensity(l)));
-        EXPECT_TRUE(bitIdentical(g->depth(l), a->depth(l)));
-        EXPECT_TRUE(bitIdentical(g->intensityGradient(l), a->intensityGradient(l)));
-        EXPECT_TRUE(bitIdentical(g->depthGradient(l), a->depthGradient(l)));
-        for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}}) {
-          const ReferencePoints& pg = g->referencePoints(l, p);
-          const ReferencePoints& pa = a->referencePoints(l, p);
-          EXPECT_TRUE(bitIdenticalVec(pg.x, pa.x) && bitIdenticalVec(pg.y, pa.y) && bitIdenticalVec(pg.z, pa.z) &&
-                      bitIdenticalVec(pg.intensity, pa.intensity) && bitIdenticalVec(pg.u, pa.u) &&
-                      bitIdenticalVec(pg.v, pa.v));
-        }
+        // Not vacuous: valid and missing depth, and many selected points.
+        EXPECT_GT(g->validDepthRatio(), 0.5f);
+        EXPECT_LT(g->validDepthRatio(), 0.99f);
+        EXPECT_GT(g->referencePoints(finest, {0.02f, false}).size(), 1000u);
       }
-      // Not vacuous: valid and missing depth, and many selected points.
-      EXPECT_GT(g->validDepthRatio(), 0.5f);
-      EXPECT_LT(g->validDepthRatio(), 0.99f);
-      EXPECT_GT(g->referencePoints(0, {0.02f, false}).size(), 1000u);
     }
   }
 }
@@ -293,6 +300,19 @@ TEST(Kernels, UndistortionAndDownsamplingAreBitIdenticalOnBothKernelSets) {
       SCOPED_TRACE("output " + std::to_string(k) + ", threads " + std::to_string(threads));
       EXPECT_TRUE(bitIdentical(g[k], a[k]));
     }
+    // Level 1 straight from the raw images (a map of half the size; odd width 317 / 2 = 158).
+    auto half = [&] {
+      std::vector<Image<float>> out(2);
+      const std::size_t valid = undistortToHalf(gray.view(), z.view(), *cam.halfResolutionMap(), out[0], out[1], threads);
+      return std::make_pair(valid, std::move(out));
+    };
+    const auto hg = withKernels(KernelSet::kGeneric, half);
+    const auto ha = withKernels(KernelSet::kAvx2Fma, half);
+    EXPECT_EQ(hg.first, ha.first);
+    EXPECT_GT(hg.first, hg.second[1].size() / 2);  // not vacuous: mostly valid depth
+    EXPECT_LT(hg.first, hg.second[1].size());      // and some missing
+    EXPECT_TRUE(bitIdentical(hg.second[0], ha.second[0]));
+    EXPECT_TRUE(bitIdentical(hg.second[1], ha.second[1]));
   }
 }
 

@@ -143,6 +143,11 @@ const simd::Kernel<kernels::UndistortIntensityRowFn> kUndistortIntensityRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortIntensityRow)};
 const simd::Kernel<kernels::UndistortDepthRowFn> kUndistortDepthRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortDepthRow)};
+/// Both images of undistortToHalf likewise (intensity as above, depth by the rule of
+/// downsampleDepthRow).
+const simd::Kernel<kernels::UndistortHalfRowFn> kUndistortHalfRow{
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortHalfRow)};
+
 /// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
 /// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
 template <class Src>
@@ -394,24 +399,32 @@ std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const I
   intensity.resize(w, h);
   depth.resize(w, h);
   const std::ptrdiff_t stride = raw_intensity.stride;
+  const float xmax = static_cast<float>(raw_intensity.width - 1) - 1e-3f;
+  const float ymax = static_cast<float>(raw_intensity.height - 1) - 1e-3f;
   std::atomic<std::size_t> valid{0};
   forRows(threads, h, pixelCount(raw_intensity.width, raw_intensity.height), [&](int v0, int v1) {
+    const kernels::UndistortHalfRowFn half8 = kUndistortHalfRow.get();
     std::size_t n = 0;
     for (int v = v0; v < v1; ++v) {
       const std::size_t row = static_cast<std::size_t>(v) * w;
+      const std::int32_t* base = half_map.base.data() + row;
+      const float* axs = half_map.ax.data() + row;
+      const float* ays = half_map.ay.data() + row;
       float* di = intensity.row(v);
       float* dz = depth.row(v);
       for (int u = 0; u < w; ++u) {
-        const std::int32_t b = half_map.base[row + u];
+        if (half8 && base[u] >= 0) {  // 8 pixels at a time while they stay inside (the same bits)
+          u = half8(raw_intensity.data, raw_depth.data, stride, base, axs, ays, u, w, di, dz, &n);
+          if (u == w) break;
+        }
+        const std::int32_t b = base[u];
         if (b < 0) {  // outside the raw image: its clamped border, and no depth
-          const float xmax = static_cast<float>(raw_intensity.width - 1) - 1e-3f;
-          const float ymax = static_cast<float>(raw_intensity.height - 1) - 1e-3f;
           di[u] = interpolateBilinear(raw_intensity, std::clamp(half_map.src_x[row + u], 0.f, xmax),
                                       std::clamp(half_map.src_y[row + u], 0.f, ymax));
           dz[u] = kNaN;
           continue;
         }
-        const float ax = half_map.ax[row + u], ay = half_map.ay[row + u];
+        const float ax = axs[u], ay = ays[u];
         const float* p = raw_intensity.data + b;
         const float top = p[0] + ax * (p[1] - p[0]);
         const float bot = p[stride] + ax * (p[stride + 1] - p[stride]);

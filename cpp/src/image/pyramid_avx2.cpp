@@ -26,6 +26,27 @@ using namespace simd::avx2;
 
 /// a + t (b - a), as the scalar code writes it.
 inline F8 lerp(F8 a, F8 b, F8 t) { return add(a, mul(t, sub(b, a))); }
+
+/// The depth rule of downsampleDepthRow and undistortToHalf on 8 pixels of 2x2 samples: the
+/// mean of the samples within 3 % of the nearest (NaN when all are missing); *taken: lanes with
+/// at least one sample taken. The minimum as `s < zmin ? s : zmin` is exactly min(s, zmin);
+/// excluded samples add +0.
+inline F8 nearMean(F8 s0, F8 s1, F8 s2, F8 s3, F8* taken) {
+  const F8 inf = set1(infinity()), factor = set1(1.03f), nan = set1(quietNaN());
+  const I8 zero = set1i(0);
+  F8 zmin = min(s0, inf);
+  zmin = min(s1, zmin);
+  zmin = min(s2, zmin);
+  zmin = min(s3, zmin);
+  const F8 limit = mul(factor, zmin);
+  const F8 t0 = cmpLe(s0, limit), t1 = cmpLe(s1, limit), t2 = cmpLe(s2, limit), t3 = cmpLe(s3, limit);
+  const F8 sum = add(add(add(bitAnd(t0, s0), bitAnd(t1, s1)), bitAnd(t2, s2)), bitAnd(t3, s3));
+  // Each true mask is -1 as an integer.
+  const I8 n = sub(zero, add(add(asInt(t0), asInt(t1)), add(asInt(t2), asInt(t3))));
+  const F8 any = asFloat(cmpGt(n, zero));
+  *taken = any;
+  return select(any, nan, div(sum, toFloat(n)));
+}
 }  // namespace
 
 int undistortIntensityRow(const float* p, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
@@ -68,24 +89,12 @@ int undistortDepthRow(const float* p, ptrdiff_t stride, const int32_t* base, con
 }
 
 int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w) {
-  // The minimum as `s < zmin ? s : zmin` is exactly min(s, zmin); excluded samples add +0.
-  const F8 inf = set1(infinity()), factor = set1(1.03f), nan = set1(quietNaN());
-  const I8 zero = set1i(0);
   int x = 0;
   for (; x + 8 <= w; x += 8) {
-    F8 s0, s1, s2, s3;
+    F8 s0, s1, s2, s3, taken;
     deinterleave(r0 + 2 * x, s0, s1);
     deinterleave(r1 + 2 * x, s2, s3);
-    F8 zmin = min(s0, inf);
-    zmin = min(s1, zmin);
-    zmin = min(s2, zmin);
-    zmin = min(s3, zmin);
-    const F8 limit = mul(factor, zmin);
-    const F8 t0 = cmpLe(s0, limit), t1 = cmpLe(s1, limit), t2 = cmpLe(s2, limit), t3 = cmpLe(s3, limit);
-    const F8 sum = add(add(add(bitAnd(t0, s0), bitAnd(t1, s1)), bitAnd(t2, s2)), bitAnd(t3, s3));
-    // Each true mask is -1 as an integer.
-    const I8 n = sub(zero, add(add(asInt(t0), asInt(t1)), add(asInt(t2), asInt(t3))));
-    store8(dst + x, select(asFloat(cmpGt(n, zero)), nan, div(sum, toFloat(n))));
+    store8(dst + x, nearMean(s0, s1, s2, s3, &taken));
   }
   return x;
 }
@@ -100,6 +109,25 @@ int gradientRow(const float* r, const float* up, const float* dn, int w, float* 
     storeInterleaved4(dst + 4 * x, load8(r + x), du, dv, zero);
   }
   return x;
+}
+
+int undistortHalfRow(const float* pi, const float* pz, ptrdiff_t stride, const int32_t* base, const float* ax,
+                     const float* ay, int u, int width, float* dst_i, float* dst_z, size_t* valid) {
+  size_t n = 0;
+  for (; u + 8 <= width; u += 8) {
+    const I8 b = load8i(base + u);
+    if (signBits(b) != 0) break;  // a negative index: outside the raw image
+    const F8 fx = load8(ax + u), fy = load8(ay + u);
+    const F8 p00 = gather(pi, b), p01 = gather(pi + 1, b);
+    const F8 p10 = gather(pi + stride, b), p11 = gather(pi + stride + 1, b);
+    store8(dst_i + u, lerp(lerp(p00, p01, fx), lerp(p10, p11, fx), fy));
+    F8 taken;
+    const F8 z = nearMean(gather(pz, b), gather(pz + 1, b), gather(pz + stride, b), gather(pz + stride + 1, b), &taken);
+    store8(dst_z + u, z);
+    n += static_cast<size_t>(popcount32(static_cast<uint32_t>(signBits(taken))));
+  }
+  *valid += n;
+  return u;
 }
 
 }  // namespace avx2

@@ -23,6 +23,14 @@ using UndistortDepthRowFn = int (*)(const float* raw, ptrdiff_t stride, const in
 /// Outputs [0, n) of downsampleDepthRow (n <= w, a multiple of 8) from input rows r0, r1;
 /// returns n.
 using DownsampleDepthRowFn = int (*)(const float* r0, const float* r1, float* dst, int w);
+/// Level 1 of undistortToHalf on map-row pixels [u, width): intensity (bilinear, as
+/// undistortIntensityRow) and depth (the 3 % rule of downsampleDepthRow on the 2x2 raw
+/// neighbourhood) from packed raw images of row stride `stride`; stops at a group with a pixel
+/// outside the raw image; adds the number of valid depths written to *valid.
+using UndistortHalfRowFn = int (*)(const float* raw_intensity, const float* raw_depth, ptrdiff_t stride,
+                                   const int32_t* base, const float* ax, const float* ay, int u, int width,
+                                   float* dst_intensity, float* dst_depth, size_t* valid);
+
 /// Interior (value, d/du, d/dv, 0) texels of a row r with its upper and lower neighbours up,
 /// dn, from column 1 on, 8 at a time, while a group ends before column w - 1; returns the
 /// column where it stopped.
@@ -53,6 +61,9 @@ int undistortDepthRow(const float* raw, ptrdiff_t stride, const int32_t* base, c
                       int u, int width, float* dst, size_t* valid);
 int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w);
 int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst);
+int undistortHalfRow(const float* raw_intensity, const float* raw_depth, ptrdiff_t stride, const int32_t* base,
+                     const float* ax, const float* ay, int u, int width, float* dst_intensity, float* dst_depth,
+                     size_t* valid);
 }  // namespace avx2
 #undef DENSEVO_PYRAMID_ROW_KERNELS
 
