@@ -55,8 +55,9 @@ int undistortIntensityRow(const float* p, ptrdiff_t stride, const int32_t* base,
     const I8 b = load8i(base + u);
     if (signBits(b) != 0) break;  // a negative index: outside the raw image
     const F8 fx = load8(ax + u), fy = load8(ay + u);
-    const F8 p00 = gather(p, b), p01 = gather(p + 1, b);
-    const F8 p10 = gather(p + stride, b), p11 = gather(p + stride + 1, b);
+    F8 p00, p01, p10, p11;
+    gatherPairs(p, b, p00, p01);
+    gatherPairs(p + stride, b, p10, p11);
     store8(dst + u, lerp(lerp(p00, p01, fx), lerp(p10, p11, fx), fy));
   }
   return u;
@@ -70,8 +71,9 @@ int undistortDepthRow(const float* p, ptrdiff_t stride, const int32_t* base, con
     const I8 b = load8i(base + u);
     if (signBits(b) != 0) break;
     const F8 fx = load8(ax + u), fy = load8(ay + u);
-    const F8 a = gather(p, b), bb = gather(p + 1, b);
-    const F8 c = gather(p + stride, b), d = gather(p + stride + 1, b);
+    F8 a, bb, c, d;
+    gatherPairs(p, b, a, bb);
+    gatherPairs(p + stride, b, c, d);
     // With all four valid (ordered) min and max have no NaN to disagree about.
     const F8 lo = min(min(a, bb), min(c, d));
     const F8 hi = max(max(a, bb), max(c, d));
@@ -118,11 +120,13 @@ int undistortHalfRow(const float* pi, const float* pz, ptrdiff_t stride, const i
     const I8 b = load8i(base + u);
     if (signBits(b) != 0) break;  // a negative index: outside the raw image
     const F8 fx = load8(ax + u), fy = load8(ay + u);
-    const F8 p00 = gather(pi, b), p01 = gather(pi + 1, b);
-    const F8 p10 = gather(pi + stride, b), p11 = gather(pi + stride + 1, b);
+    F8 p00, p01, p10, p11, z00, z01, z10, z11, taken;
+    gatherPairs(pi, b, p00, p01);
+    gatherPairs(pi + stride, b, p10, p11);
     store8(dst_i + u, lerp(lerp(p00, p01, fx), lerp(p10, p11, fx), fy));
-    F8 taken;
-    const F8 z = nearMean(gather(pz, b), gather(pz + 1, b), gather(pz + stride, b), gather(pz + stride + 1, b), &taken);
+    gatherPairs(pz, b, z00, z01);
+    gatherPairs(pz + stride, b, z10, z11);
+    const F8 z = nearMean(z00, z01, z10, z11, &taken);
     store8(dst_z + u, z);
     n += static_cast<size_t>(popcount32(static_cast<uint32_t>(signBits(taken))));
   }

@@ -92,6 +92,19 @@ inline int signBits(F8 a) { return _mm256_movemask_ps(a.v); }
 inline int signBits(I8 a) { return _mm256_movemask_ps(_mm256_castsi256_ps(a.v)); }
 /// p[idx[k]] per lane (idx >= 0).
 inline F8 gather(const float* p, I8 idx) { return {_mm256_i32gather_ps(p, idx.v, 4)}; }
+/// first = (p[idx_0], ..., p[idx_7]), second = (p[idx_0 + 1], ..., p[idx_7 + 1]): two gathers
+/// of 4 adjacent pairs (8 bytes each) instead of two gathers of 8 floats (half the elements,
+/// which is what a gather costs on AMD's cores), then the pairs split.
+inline void gatherPairs(const float* p, I8 idx, F8& first, F8& second) {
+  // The masked form with every lane on: the plain one leaves GCC warning about its undefined
+  // pass-through operand.
+  const double* q = reinterpret_cast<const double*>(p);
+  const __m256d zero = _mm256_setzero_pd(), all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+  const __m256 lo = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, q, _mm256_castsi256_si128(idx.v), all, 4));
+  const __m256 hi = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, q, _mm256_extracti128_si256(idx.v, 1), all, 4));
+  first.v = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(lo, hi, 0x88)), 0xD8));
+  second.v = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(lo, hi, 0xDD)), 0xD8));
+}
 /// Lane k of the result is lane perm[k] of a.
 inline F8 permute(F8 a, I8 perm) { return {_mm256_permutevar8x32_ps(a.v, perm.v)}; }
 inline I8 permute(I8 a, I8 perm) { return {_mm256_permutevar8x32_epi32(a.v, perm.v)}; }
@@ -246,6 +259,12 @@ inline F8 gather(const float* p, I8 idx) {
   F8 r;
   for (int k = 0; k < 8; ++k) r.v[k] = p[idx.v[k]];
   return r;
+}
+inline void gatherPairs(const float* p, I8 idx, F8& first, F8& second) {
+  for (int k = 0; k < 8; ++k) {
+    first.v[k] = p[idx.v[k]];
+    second.v[k] = p[idx.v[k] + 1];
+  }
 }
 inline F8 permute(F8 a, I8 perm) {
   F8 r;
