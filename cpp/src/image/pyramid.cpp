@@ -27,8 +27,10 @@ const simd::Kernel<kernels::GrayFromRgbRowFn> kGrayFromRgbRow{&kernels::generic:
                                                               DENSEVO_AVX2_KERNEL(kernels::avx2::grayFromRgbRow)};
 const simd::Kernel<kernels::DepthFromU16RowFn> kDepthFromU16Row{&kernels::generic::depthFromU16Row,
                                                                 DENSEVO_AVX2_KERNEL(kernels::avx2::depthFromU16Row)};
+/// AVX2: 8 means per step from two deinterleaving loads per row, where the compiler's
+/// vectorisation permutes every load (the same bits).
 const simd::Kernel<kernels::DownsampleIntensityRowFn> kDownsampleIntensityRow{
-    &kernels::generic::downsampleIntensityRow, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
 /// AVX2: 8 texels per step with the scalar loop's operations (bit-identical); the records
 /// stored whole instead of field by field, which the compiler does not do.
 const simd::Kernel<kernels::GradientRowFn> kGradientRow{nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
@@ -266,8 +268,10 @@ void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, flo
 void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w);
 
 /// One output row of downsampleIntensity from input rows r0, r1: the 2x2 means.
-void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w) {
-  kDownsampleIntensityRow.get()(r0, r1, dst, w);
+void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
+  int x = 0;
+  if (const kernels::DownsampleIntensityRowFn mean8 = kDownsampleIntensityRow.get()) x = mean8(r0, r1, dst, w);
+  for (; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
 }
 
 }  // namespace

@@ -101,6 +101,18 @@ int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w) {
   return x;
 }
 
+int downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w) {
+  const F8 quarter = set1(0.25f);
+  int x = 0;
+  for (; x + 8 <= w; x += 8) {
+    F8 s0, s1, s2, s3;
+    deinterleave(r0 + 2 * x, s0, s1);
+    deinterleave(r1 + 2 * x, s2, s3);
+    store8(dst + x, mul(quarter, add(add(s0, s1), add(s2, s3))));
+  }
+  return x;
+}
+
 int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst) {
   // 0.5 (a - b) as the scalar code writes it; the records are stored whole.
   const F8 half = set1(0.5f), zero = set1(0.f);

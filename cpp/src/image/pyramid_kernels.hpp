@@ -36,19 +36,20 @@ using UndistortHalfRowFn = int (*)(const float* raw_intensity, const float* raw_
 /// column where it stopped.
 using GradientRowFn = int (*)(const float* r, const float* up, const float* dn, int w, float* dst);
 
+/// Outputs [0, n) of downsampleIntensityRow, the 2x2 means (n <= w, a multiple of 8); returns n.
+using DownsampleIntensityRowFn = int (*)(const float* r0, const float* r1, float* dst, int w);
+
 /// Row loops compiled once per instruction set from pyramid_rows.inc (the same source, the
 /// same bits): gray from packed 8-bit RGB; depth from uint16 (value * inv_scale, 0 and values
-/// outside [min_depth, max_depth] missing = NaN); 2x2 means.
+/// outside [min_depth, max_depth] missing = NaN).
 using GrayFromRgbRowFn = void (*)(const uint8_t* src, int w, float* dst);
 using DepthFromU16RowFn = void (*)(const uint8_t* src, ptrdiff_t pixel_stride, int w, float inv_scale, float min_depth,
                                    float max_depth, float* dst);
-using DownsampleIntensityRowFn = void (*)(const float* r0, const float* r1, float* dst, int w);
 
 #define DENSEVO_PYRAMID_ROW_KERNELS                                                                        \
   void grayFromRgbRow(const uint8_t* src, int w, float* dst);                                             \
   void depthFromU16Row(const uint8_t* src, ptrdiff_t pixel_stride, int w, float inv_scale, float min_depth, \
-                       float max_depth, float* dst);                                                      \
-  void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w);
+                       float max_depth, float* dst);
 namespace generic {
 DENSEVO_PYRAMID_ROW_KERNELS
 }  // namespace generic
@@ -60,6 +61,7 @@ int undistortIntensityRow(const float* raw, ptrdiff_t stride, const int32_t* bas
 int undistortDepthRow(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
                       int u, int width, float* dst, size_t* valid);
 int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w);
+int downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w);
 int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst);
 int undistortHalfRow(const float* raw_intensity, const float* raw_depth, ptrdiff_t stride, const int32_t* base,
                      const float* ax, const float* ay, int u, int width, float* dst_intensity, float* dst_depth,

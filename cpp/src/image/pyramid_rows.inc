@@ -44,10 +44,6 @@ void depthFromU16Row(const uint8_t* __restrict src, ptrdiff_t pixel_stride, int 
   }
 }
 
-void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
-  for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
-}
-
 }  // namespace DENSEVO_ROWS_NAMESPACE
 }  // namespace kernels
 }  // namespace densevo
