@@ -27,10 +27,13 @@ const simd::Kernel<kernels::GrayFromRgbRowFn> kGrayFromRgbRow{&kernels::generic:
                                                               DENSEVO_AVX2_KERNEL(kernels::avx2::grayFromRgbRow)};
 const simd::Kernel<kernels::DepthFromU16RowFn> kDepthFromU16Row{&kernels::generic::depthFromU16Row,
                                                                 DENSEVO_AVX2_KERNEL(kernels::avx2::depthFromU16Row)};
+/// AVX2: 8 means per step from two deinterleaving loads per row, where the compiler's
+/// vectorisation permutes every load (the same bits).
 const simd::Kernel<kernels::DownsampleIntensityRowFn> kDownsampleIntensityRow{
-    &kernels::generic::downsampleIntensityRow, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
-const simd::Kernel<kernels::GradientRowFn> kGradientRow{&kernels::generic::gradientRow,
-                                                        DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::downsampleIntensityRow)};
+/// AVX2: 8 texels per step with the scalar loop's operations (bit-identical); the records
+/// stored whole instead of field by field, which the compiler does not do.
+const simd::Kernel<kernels::GradientRowFn> kGradientRow{nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
@@ -142,6 +145,10 @@ const simd::Kernel<kernels::UndistortIntensityRowFn> kUndistortIntensityRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortIntensityRow)};
 const simd::Kernel<kernels::UndistortDepthRowFn> kUndistortDepthRow{
     nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortDepthRow)};
+/// Both images of undistortToHalf likewise (intensity as above, depth by the rule of
+/// downsampleDepthRow).
+const simd::Kernel<kernels::UndistortHalfRowFn> kUndistortHalfRow{
+    nullptr, DENSEVO_AVX2_KERNEL(kernels::avx2::undistortHalfRow)};
 
 /// Rows [v0, v1) of the undistorted intensity (when `intensity` is not null) and depth (when
 /// `depth` is not null) in one pass over the map. Returns the number of valid depths written.
@@ -261,8 +268,10 @@ void depthRow(const DepthInput& in, int y, float min_depth, float max_depth, flo
 void downsampleDepthRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w);
 
 /// One output row of downsampleIntensity from input rows r0, r1: the 2x2 means.
-void downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w) {
-  kDownsampleIntensityRow.get()(r0, r1, dst, w);
+void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
+  int x = 0;
+  if (const kernels::DownsampleIntensityRowFn mean8 = kDownsampleIntensityRow.get()) x = mean8(r0, r1, dst, w);
+  for (; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
 }
 
 }  // namespace
@@ -394,24 +403,32 @@ std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const I
   intensity.resize(w, h);
   depth.resize(w, h);
   const std::ptrdiff_t stride = raw_intensity.stride;
+  const float xmax = static_cast<float>(raw_intensity.width - 1) - 1e-3f;
+  const float ymax = static_cast<float>(raw_intensity.height - 1) - 1e-3f;
   std::atomic<std::size_t> valid{0};
   forRows(threads, h, pixelCount(raw_intensity.width, raw_intensity.height), [&](int v0, int v1) {
+    const kernels::UndistortHalfRowFn half8 = kUndistortHalfRow.get();
     std::size_t n = 0;
     for (int v = v0; v < v1; ++v) {
       const std::size_t row = static_cast<std::size_t>(v) * w;
+      const std::int32_t* base = half_map.base.data() + row;
+      const float* axs = half_map.ax.data() + row;
+      const float* ays = half_map.ay.data() + row;
       float* di = intensity.row(v);
       float* dz = depth.row(v);
       for (int u = 0; u < w; ++u) {
-        const std::int32_t b = half_map.base[row + u];
+        if (half8 && base[u] >= 0) {  // 8 pixels at a time while they stay inside (the same bits)
+          u = half8(raw_intensity.data, raw_depth.data, stride, base, axs, ays, u, w, di, dz, &n);
+          if (u == w) break;
+        }
+        const std::int32_t b = base[u];
         if (b < 0) {  // outside the raw image: its clamped border, and no depth
-          const float xmax = static_cast<float>(raw_intensity.width - 1) - 1e-3f;
-          const float ymax = static_cast<float>(raw_intensity.height - 1) - 1e-3f;
           di[u] = interpolateBilinear(raw_intensity, std::clamp(half_map.src_x[row + u], 0.f, xmax),
                                       std::clamp(half_map.src_y[row + u], 0.f, ymax));
           dz[u] = kNaN;
           continue;
         }
-        const float ax = half_map.ax[row + u], ay = half_map.ay[row + u];
+        const float ax = axs[u], ay = ays[u];
         const float* p = raw_intensity.data + b;
         const float top = p[0] + ax * (p[1] - p[0]);
         const float bot = p[stride] + ax * (p[stride + 1] - p[stride]);
@@ -515,6 +532,22 @@ Image<float> downsampleDepth(const ImageView<const float>& in, int threads) {
   return out;
 }
 
+namespace {
+
+/// Interior texels [x, w - 1) of a row of valueAndGradient: (value, d/du, d/dv, 0), 4 floats
+/// per pixel, from the row r and its upper and lower neighbours.
+void gradientRow(const float* __restrict r, const float* __restrict up, const float* __restrict dn, int x, int w,
+                 float* __restrict dst) {
+  for (; x < w - 1; ++x) {
+    dst[4 * x] = r[x];
+    dst[4 * x + 1] = 0.5f * (r[x + 1] - r[x - 1]);
+    dst[4 * x + 2] = 0.5f * (dn[x] - up[x]);
+    dst[4 * x + 3] = 0.f;
+  }
+}
+
+}  // namespace
+
 Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
   const int w = in.width, h = in.height;
   Image<Texel4> out(w, h);
@@ -530,7 +563,10 @@ Image<Texel4> valueAndGradient(const ImageView<const float>& in, int threads) {
       const float* dn = in.row(y + 1);
       dst[0] = Texel4{{r[0], 0.f, 0.f, 0.f}};
       // The interior without a per-pixel border test, so that it vectorises.
-      kGradientRow.get()(r, up, dn, w, reinterpret_cast<float*>(dst));
+      float* texels = reinterpret_cast<float*>(dst);
+      int x = 1;
+      if (const kernels::GradientRowFn gradient8 = kGradientRow.get()) x = gradient8(r, up, dn, w, texels);
+      gradientRow(r, up, dn, x, w, texels);
       if (w > 1) dst[w - 1] = Texel4{{r[w - 1], 0.f, 0.f, 0.f}};
     }
   });

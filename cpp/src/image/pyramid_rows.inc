@@ -24,10 +24,10 @@ void depthFromU16Row(const uint8_t* __restrict src, ptrdiff_t pixel_stride, int 
   float nan;
   memcpy(&nan, &nan_bits, sizeof(nan));
   auto convert = [&](uint16_t raw) {
-    float z = static_cast<float>(raw) * inv_scale;
-    if (raw == 0) z = nan;
-    // Written so that NaN fails the test and becomes missing.
-    return (z >= min_depth && z <= max_depth) ? z : nan;
+    const float z = static_cast<float>(raw) * inv_scale;
+    // Branch-free (bitwise &, one select), so that the loop vectorises; 0 is missing.
+    const int ok = (raw != 0) & (z >= min_depth) & (z <= max_depth);
+    return ok ? z : nan;
   };
   if (pixel_stride == 2) {  // packed: a loop with a constant stride, which vectorises
     for (int x = 0; x < w; ++x) {
@@ -41,21 +41,6 @@ void depthFromU16Row(const uint8_t* __restrict src, ptrdiff_t pixel_stride, int 
     uint16_t raw;
     memcpy(&raw, src + x * pixel_stride, sizeof(raw));
     dst[x] = convert(raw);
-  }
-}
-
-void downsampleIntensityRow(const float* __restrict r0, const float* __restrict r1, float* __restrict dst, int w) {
-  for (int x = 0; x < w; ++x) dst[x] = 0.25f * ((r0[2 * x] + r0[2 * x + 1]) + (r1[2 * x] + r1[2 * x + 1]));
-}
-
-void gradientRow(const float* __restrict r, const float* __restrict up, const float* __restrict dn, int w,
-                 float* __restrict dst) {
-  // Interior pixels [1, w-1) of valueAndGradient: (value, d/du, d/dv, 0), 4 floats per pixel.
-  for (int x = 1; x < w - 1; ++x) {
-    dst[4 * x] = r[x];
-    dst[4 * x + 1] = 0.5f * (r[x + 1] - r[x - 1]);
-    dst[4 * x + 2] = 0.5f * (dn[x] - up[x]);
-    dst[4 * x + 3] = 0.f;
   }
 }
 

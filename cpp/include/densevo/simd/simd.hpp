@@ -92,6 +92,19 @@ inline int signBits(F8 a) { return _mm256_movemask_ps(a.v); }
 inline int signBits(I8 a) { return _mm256_movemask_ps(_mm256_castsi256_ps(a.v)); }
 /// p[idx[k]] per lane (idx >= 0).
 inline F8 gather(const float* p, I8 idx) { return {_mm256_i32gather_ps(p, idx.v, 4)}; }
+/// first = (p[idx_0], ..., p[idx_7]), second = (p[idx_0 + 1], ..., p[idx_7 + 1]): two gathers
+/// of 4 adjacent pairs (8 bytes each) instead of two gathers of 8 floats (half the elements,
+/// which is what a gather costs on AMD's cores), then the pairs split.
+inline void gatherPairs(const float* p, I8 idx, F8& first, F8& second) {
+  // The masked form with every lane on: the plain one leaves GCC warning about its undefined
+  // pass-through operand.
+  const double* q = reinterpret_cast<const double*>(p);
+  const __m256d zero = _mm256_setzero_pd(), all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+  const __m256 lo = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, q, _mm256_castsi256_si128(idx.v), all, 4));
+  const __m256 hi = _mm256_castpd_ps(_mm256_mask_i32gather_pd(zero, q, _mm256_extracti128_si256(idx.v, 1), all, 4));
+  first.v = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(lo, hi, 0x88)), 0xD8));
+  second.v = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(lo, hi, 0xDD)), 0xD8));
+}
 /// Lane k of the result is lane perm[k] of a.
 inline F8 permute(F8 a, I8 perm) { return {_mm256_permutevar8x32_ps(a.v, perm.v)}; }
 inline I8 permute(I8 a, I8 perm) { return {_mm256_permutevar8x32_epi32(a.v, perm.v)}; }
@@ -141,6 +154,18 @@ inline void transpose6x8(const F8* a, F8* col) {
   col[5].v = _mm256_permute2f128_ps(u1, u5, 0x31);
   col[6].v = _mm256_permute2f128_ps(u2, u6, 0x31);
   col[7].v = _mm256_permute2f128_ps(u3, u7, 0x31);
+}
+/// Stores the 32 floats (a0, b0, c0, d0, a1, b1, c1, d1, ..., a7, b7, c7, d7) at p: eight
+/// 4-float records from four vectors of fields. Moves only.
+inline void storeInterleaved4(float* p, F8 a, F8 b, F8 c, F8 d) {
+  const __m256 t0 = _mm256_unpacklo_ps(a.v, b.v), t1 = _mm256_unpackhi_ps(a.v, b.v);  // a0 b0 a1 b1 | a4 b4 a5 b5
+  const __m256 t2 = _mm256_unpacklo_ps(c.v, d.v), t3 = _mm256_unpackhi_ps(c.v, d.v);
+  const __m256 r0 = _mm256_shuffle_ps(t0, t2, 0x44), r1 = _mm256_shuffle_ps(t0, t2, 0xEE);  // records 0 | 4, 1 | 5
+  const __m256 r2 = _mm256_shuffle_ps(t1, t3, 0x44), r3 = _mm256_shuffle_ps(t1, t3, 0xEE);  // records 2 | 6, 3 | 7
+  _mm256_storeu_ps(p, _mm256_permute2f128_ps(r0, r1, 0x20));
+  _mm256_storeu_ps(p + 8, _mm256_permute2f128_ps(r2, r3, 0x20));
+  _mm256_storeu_ps(p + 16, _mm256_permute2f128_ps(r0, r1, 0x31));
+  _mm256_storeu_ps(p + 24, _mm256_permute2f128_ps(r2, r3, 0x31));
 }
 
 #else  // scalar fallback: the same operations lane by lane
@@ -235,6 +260,12 @@ inline F8 gather(const float* p, I8 idx) {
   for (int k = 0; k < 8; ++k) r.v[k] = p[idx.v[k]];
   return r;
 }
+inline void gatherPairs(const float* p, I8 idx, F8& first, F8& second) {
+  for (int k = 0; k < 8; ++k) {
+    first.v[k] = p[idx.v[k]];
+    second.v[k] = p[idx.v[k] + 1];
+  }
+}
 inline F8 permute(F8 a, I8 perm) {
   F8 r;
   for (int k = 0; k < 8; ++k) r.v[k] = a.v[perm.v[k] & 7];
@@ -294,6 +325,14 @@ inline void transpose6x8(const F8* a, F8* col) {
   for (int k = 0; k < 8; ++k) {
     for (int r = 0; r < 6; ++r) col[k].v[r] = a[r].v[k];
     col[k].v[6] = col[k].v[7] = 0.f;
+  }
+}
+inline void storeInterleaved4(float* p, F8 a, F8 b, F8 c, F8 d) {
+  for (int k = 0; k < 8; ++k) {
+    p[4 * k] = a.v[k];
+    p[4 * k + 1] = b.v[k];
+    p[4 * k + 2] = c.v[k];
+    p[4 * k + 3] = d.v[k];
   }
 }
 
