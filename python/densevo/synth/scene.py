@@ -48,6 +48,16 @@ def _check_pose(T: np.ndarray, what: str) -> np.ndarray:
     return T
 
 
+def _texture(style: str, recipe: Callable[..., np.ndarray], width_m: float, height_m: float,
+             rng: np.random.Generator, **kwargs) -> np.ndarray:
+    """The texture of one face: ``recipe`` in the ``office`` style, else a smooth texture."""
+    if style == "smooth":
+        return tx.smooth_texture(width_m, height_m, rng, periodic_x=kwargs.get("periodic_x", False))
+    if style != "office":
+        raise InputError(f"texture must be one of {', '.join(tx.TEXTURE_STYLES)}, got {style!r}")
+    return recipe(width_m, height_m, rng, **kwargs)
+
+
 def translation(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
     """Pose with translation ``(x, y, z)`` and rotation ``yaw`` radians about world z."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -107,7 +117,7 @@ class Box(Primitive):
     name = "box"
 
     def __init__(self, half_extents: Sequence[float], pose: PoseLike, rng: np.random.Generator,
-                 colours: Sequence[tuple], name: str | None = None):
+                 colours: Sequence[tuple], name: str | None = None, texture: str = "office"):
         super().__init__(pose, name)
         h = np.asarray(half_extents, dtype=np.float64)
         if h.shape != (3,) or not np.all(h > 0):
@@ -115,7 +125,7 @@ class Box(Primitive):
         self.h = h
         sizes = [(2 * h[1], 2 * h[2])] * 2 + [(2 * h[0], 2 * h[2])] * 2 + [(2 * h[0], 2 * h[1])] * 2
         self.surfaces = [
-            Surface(tx.object_texture(w, hgt, rng), *colours[k % len(colours)])
+            Surface(_texture(texture, tx.object_texture, w, hgt, rng), *colours[k % len(colours)])
             for k, (w, hgt) in enumerate(sizes)
         ]
 
@@ -177,13 +187,13 @@ class Sphere(Primitive):
     name = "sphere"
 
     def __init__(self, radius: float, pose: PoseLike, rng: np.random.Generator,
-                 colours: Sequence[tuple], name: str | None = None):
+                 colours: Sequence[tuple], name: str | None = None, texture: str = "office"):
         super().__init__(pose, name)
         if not radius > 0:
             raise InputError(f"radius must be positive, got {radius!r}")
         self.r = float(radius)
         side = 0.5 * np.pi * self.r  # arc length of one cube-map face edge
-        self.surfaces = [Surface(tx.object_texture(side, side, rng), *colours[k % len(colours)])
+        self.surfaces = [Surface(_texture(texture, tx.object_texture, side, side, rng), *colours[k % len(colours)])
                          for k in range(6)]
 
     def half_extents(self) -> np.ndarray:
@@ -228,16 +238,17 @@ class Cylinder(Primitive):
     name = "cylinder"
 
     def __init__(self, radius: float, half_height: float, pose: PoseLike, rng: np.random.Generator,
-                 colours: Sequence[tuple], name: str | None = None):
+                 colours: Sequence[tuple], name: str | None = None, texture: str = "office"):
         super().__init__(pose, name)
         if not (radius > 0 and half_height > 0):
             raise InputError(f"radius and half_height must be positive, got {radius!r}, {half_height!r}")
         self.r, self.hz = float(radius), float(half_height)
-        side = tx.object_texture(2 * np.pi * self.r, 2 * self.hz, rng, periodic_x=True)
+        side = _texture(texture, tx.object_texture, 2 * np.pi * self.r, 2 * self.hz, rng, periodic_x=True)
         self._n_around = side.shape[1] - 1
         cap = 2 * self.r
         self.surfaces = [Surface(side, *colours[0])] + [
-            Surface(tx.object_texture(cap, cap, rng), *colours[(k + 1) % len(colours)]) for k in range(2)
+            Surface(_texture(texture, tx.object_texture, cap, cap, rng), *colours[(k + 1) % len(colours)])
+            for k in range(2)
         ]
 
     def half_extents(self) -> np.ndarray:
@@ -301,7 +312,8 @@ class Room:
 
     name = "room"
 
-    def __init__(self, lo: Sequence[float], hi: Sequence[float], rng: np.random.Generator):
+    def __init__(self, lo: Sequence[float], hi: Sequence[float], rng: np.random.Generator,
+                 texture: str = "office"):
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         if self.lo.shape != (3,) or self.hi.shape != (3,) or not np.all(self.hi - self.lo > 0.5):
@@ -312,13 +324,14 @@ class Room:
         green = ((0.20, 0.25, 0.19), (0.74, 0.80, 0.70))
         wood = ((0.19, 0.12, 0.07), (0.66, 0.48, 0.32))
         ceiling = ((0.30, 0.30, 0.31), (0.93, 0.93, 0.91))
+        t = texture
         self.surfaces = [
-            Surface(tx.wall_texture(L[1], L[2], rng, bookshelf=True), *beige),
-            Surface(tx.wall_texture(L[1], L[2], rng), *blue),
-            Surface(tx.wall_texture(L[0], L[2], rng), *green),
-            Surface(tx.wall_texture(L[0], L[2], rng, bookshelf=True), *beige),
-            Surface(tx.floor_texture(L[0], L[1], rng), *wood),
-            Surface(tx.ceiling_texture(L[0], L[1], rng), *ceiling),
+            Surface(_texture(t, tx.wall_texture, L[1], L[2], rng, bookshelf=True), *beige),
+            Surface(_texture(t, tx.wall_texture, L[1], L[2], rng), *blue),
+            Surface(_texture(t, tx.wall_texture, L[0], L[2], rng), *green),
+            Surface(_texture(t, tx.wall_texture, L[0], L[2], rng, bookshelf=True), *beige),
+            Surface(_texture(t, tx.floor_texture, L[0], L[1], rng), *wood),
+            Surface(_texture(t, tx.ceiling_texture, L[0], L[1], rng), *ceiling),
         ]
         self.normals = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
@@ -385,14 +398,24 @@ class Scene:
     # -- construction ------------------------------------------------------------
 
     @classmethod
-    def default(cls, seed: int = 0) -> Scene:
+    def default(cls, seed: int = 0, texture: str = "office", contrast: float = 1.0) -> Scene:
         """The standard office room (6 x 5 x 3 m) with eight objects; textures from ``seed``.
 
-        Cached per seed (textures are read-only, so sharing is safe).
+        ``texture``: ``"office"`` (posters, books, planks, ceiling tiles) or ``"smooth"``
+        (slowly varying paint on every surface, :func:`~densevo.synth.textures.smooth_texture`).
+        ``contrast`` in (0, 1] scales the albedo range of every surface about its middle
+        (``colour_a`` and ``colour_b`` move towards their mean), so the image gradients scale by
+        about that factor while the mean brightness stays.
+
+        Cached per (seed, texture, contrast) (textures are read-only, so sharing is safe).
         """
         if int(seed) != seed or seed < 0:
             raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-        return _default_scene(int(seed))
+        if texture not in tx.TEXTURE_STYLES:
+            raise InputError(f"texture must be one of {', '.join(tx.TEXTURE_STYLES)}, got {texture!r}")
+        if not (isinstance(contrast, (int, float)) and 0 < contrast <= 1):
+            raise InputError(f"contrast must be a number in (0, 1], got {contrast!r}")
+        return _default_scene(int(seed), texture, float(contrast))
 
     def with_moving_object(self, pose: PoseLike, half_extents: Sequence[float] = (0.3, 0.3, 0.3),
                            seed: int = 0) -> Scene:
@@ -509,22 +532,35 @@ _WOOD = ((0.22, 0.13, 0.06), (0.78, 0.58, 0.36))
 _WHITE = ((0.35, 0.35, 0.34), (0.95, 0.95, 0.92))
 
 
+def _scale_contrast(surfaces: Sequence[Surface], contrast: float) -> None:
+    """Move the two colours of every surface towards their mean: albedo range times ``contrast``."""
+    for s in surfaces:
+        a, b = np.asarray(s.colour_a, float), np.asarray(s.colour_b, float)
+        mid, half = 0.5 * (a + b), 0.5 * contrast * (b - a)
+        s.colour_a, s.colour_b = tuple(mid - half), tuple(mid + half)
+
+
 @functools.lru_cache(maxsize=4)
-def _default_scene(seed: int) -> Scene:
+def _default_scene(seed: int, texture: str = "office", contrast: float = 1.0) -> Scene:
     def rng(k):
         return np.random.default_rng([seed, k])
 
-    room = Room(ROOM_LO, ROOM_HI, rng(0))
+    t = texture
+    room = Room(ROOM_LO, ROOM_HI, rng(0), texture=t)
     objects: list[Primitive] = [
-        Box((0.65, 0.35, 0.375), translation(2.28, 0.55, 0.375), rng(1), [_WOOD, _WOOD, _GREY], name="desk"),
-        Sphere(0.17, translation(2.20, 0.40, 0.75 + 0.17), rng(2), [_YELLOW, _RED], name="ball_on_desk"),
-        Box((0.25, 0.30, 0.90), translation(-2.70, -1.80, 0.90), rng(3), [_GREY, _BLUE], name="cabinet"),
+        Box((0.65, 0.35, 0.375), translation(2.28, 0.55, 0.375), rng(1), [_WOOD, _WOOD, _GREY], name="desk", texture=t),
+        Sphere(0.17, translation(2.20, 0.40, 0.75 + 0.17), rng(2), [_YELLOW, _RED], name="ball_on_desk", texture=t),
+        Box((0.25, 0.30, 0.90), translation(-2.70, -1.80, 0.90), rng(3), [_GREY, _BLUE], name="cabinet", texture=t),
         Box((0.30, 0.30, 0.30), translation(0.90, -2.00, 0.30, yaw=0.45), rng(4), [_WOOD, _YELLOW],
-            name="crate"),
-        Sphere(0.35, translation(-0.30, 1.85, 0.35), rng(5), [_RED, _BLUE, _GREEN], name="ball"),
-        Cylinder(0.25, 0.55, translation(-2.20, 1.55, 0.55), rng(6), [_BLUE, _GREY], name="bin"),
+            name="crate", texture=t),
+        Sphere(0.35, translation(-0.30, 1.85, 0.35), rng(5), [_RED, _BLUE, _GREEN], name="ball", texture=t),
+        Cylinder(0.25, 0.55, translation(-2.20, 1.55, 0.55), rng(6), [_BLUE, _GREY], name="bin", texture=t),
         Box((0.40, 0.25, 0.175), translation(0.45, -0.20, 0.175, yaw=0.3), rng(7), [_WHITE, _GREEN],
-            name="low_table"),
-        Box((0.18, 0.60, 1.00), translation(-2.78, 0.60, 1.00), rng(8), [_WOOD, _WHITE], name="shelf"),
+            name="low_table", texture=t),
+        Box((0.18, 0.60, 1.00), translation(-2.78, 0.60, 1.00), rng(8), [_WOOD, _WHITE], name="shelf", texture=t),
     ]
+    if contrast != 1.0:
+        _scale_contrast(room.surfaces, contrast)
+        for obj in objects:
+            _scale_contrast(obj.surfaces, contrast)
     return Scene(room, objects)

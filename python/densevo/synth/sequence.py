@@ -62,9 +62,9 @@ _PAIR_T_REF_OBJ = _pair_T_ref_obj()
 
 
 @functools.lru_cache(maxsize=2)
-def _pair_scene(seed: int, T_world_ref_key: tuple) -> Scene:
+def _pair_scene(seed: int, T_world_ref_key: tuple, texture: str = "office", contrast: float = 1.0) -> Scene:
     T_world_obj0 = np.array(T_world_ref_key).reshape(4, 4) @ _PAIR_T_REF_OBJ
-    return Scene.default(seed).with_moving_object(
+    return Scene.default(seed, texture, contrast).with_moving_object(
         lambda t: T_world_obj0 @ se3_exp(t * _PAIR_OBJ_TWIST), _PAIR_OBJ_HALF, seed=seed)
 
 
@@ -83,7 +83,8 @@ def _as_T_cur_ref(motion) -> np.ndarray:
 
 def render_pair(motion, noise: bool = False, moving_object: bool = False, seed: int = 0,
                 camera: Camera | None = None, supersample: int = 2,
-                T_world_ref: np.ndarray | None = None) -> dict:
+                T_world_ref: np.ndarray | None = None, texture: str = "office",
+                contrast: float = 1.0) -> dict:
     """Render a reference and a current view related by a known motion.
 
     ``motion`` is either a twist ``xi = [v; w]`` with ``T_cur_ref = exp(xi)`` or a
@@ -97,7 +98,8 @@ def render_pair(motion, noise: bool = False, moving_object: bool = False, seed: 
     reference view) and moves on its own between the renders (reference at time
     0, current at time 1, by ~7 cm and ~4 degrees). With ``noise`` the images get
     Gaussian intensity noise (sigma 2/255) and the depth Kinect-like noise,
-    quantisation and holes, from a generator seeded by ``seed``.
+    quantisation and holes, from a generator seeded by ``seed``. ``texture`` and
+    ``contrast`` choose the scene's textures (:meth:`Scene.default`).
 
     Returns a dict with ``ref_rgb``/``cur_rgb`` (uint8 (H, W, 3)), ``ref_gray``/
     ``cur_gray`` (float32 (H, W) in [0, 1], not quantised: noise-free unless
@@ -115,9 +117,9 @@ def render_pair(motion, noise: bool = False, moving_object: bool = False, seed: 
     T_world_ref = _check_pose(T_world_ref, "T_world_ref")
     T_world_cur = T_world_ref @ inverse(T_cur_ref)
     if moving_object:
-        scene = _pair_scene(int(seed), tuple(T_world_ref.ravel().tolist()))
+        scene = _pair_scene(int(seed), tuple(T_world_ref.ravel().tolist()), texture, contrast)
     else:
-        scene = Scene.default(int(seed))
+        scene = Scene.default(int(seed), texture, contrast)
     rng = np.random.default_rng([int(seed), 4242])
     out: dict = {"T_cur_ref": T_cur_ref, "T_world_ref": T_world_ref.copy(),
                  "T_world_cur": T_world_cur, "camera": camera}
@@ -193,7 +195,8 @@ def _check_int(name: str, value, lo: int) -> int:
 def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bool = False,
                    brightness_change: bool = False, seed: int = 0, width: int = 640, height: int = 480,
                    noise: bool = True, supersample: int = 2, overwrite: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> dict:
+                   progress: Callable[[int, int], None] | None = None, texture: str = "office",
+                   contrast: float = 1.0) -> dict:
     """Render a synthetic sequence into a TUM RGB-D style folder.
 
     Layout: ``rgb/<stamp>.png`` (8-bit RGB), ``depth/<stamp>.png`` (16-bit,
@@ -210,8 +213,9 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     ``dynamic``: a textured box moves independently ~2.5 m in front of the
     camera, covering about 20 % of the image. ``brightness_change``: a global
     gain ramping 1.0 -> 1.3 and offset 0 -> -0.03 over the sequence, applied
-    before quantisation. Intrinsics are the ROS defaults scaled to
-    ``width x height``. Returns a summary dict.
+    before quantisation. ``texture`` (``"office"`` or ``"smooth"``) and ``contrast``
+    (in (0, 1]) choose the scene's textures (:meth:`Scene.default`). Intrinsics are the
+    ROS defaults scaled to ``width x height``. Returns a summary dict.
     """
     frames = _check_int("frames", frames, 1)
     seed = _check_int("seed", seed, 0)
@@ -234,13 +238,14 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     else:
         trajectory = Trajectory(motion, seed)
     times = frame_times(frames)
-    scene = Scene.default(seed)
+    scene = Scene.default(seed, texture, contrast)
     if dynamic:
         scene = scene.with_moving_object(follow_object_pose(trajectory, seed), SEQ_OBJ_HALF, seed=seed)
     clearance = min_clearance(scene, trajectory, times)
     assert clearance >= 0.5, f"trajectory comes within {clearance:.3f} m of a surface"
     rng = np.random.default_rng([seed, 2024])
-    source = f"densevo synth motion={motion} dynamic={dynamic} brightness_change={brightness_change} seed={seed}"
+    source = (f"densevo synth motion={motion} dynamic={dynamic} brightness_change={brightness_change} seed={seed}"
+              + ("" if texture == "office" and contrast == 1.0 else f" texture={texture} contrast={contrast:g}"))
 
     stamps = FIRST_STAMP + times
     names = [f"{s:.6f}.png" for s in stamps]
@@ -303,6 +308,7 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     summary = {
         "out_dir": str(out), "frames": frames, "rate_hz": FRAME_RATE, "first_stamp": FIRST_STAMP,
         "motion": motion, "dynamic": dynamic, "brightness_change": brightness_change, "seed": seed,
+        "texture": texture, "contrast": contrast,
         "noise": noise, "camera": camera.as_tuple(), "min_clearance_m": clearance,
         "render_seconds": t_render, "scene": scene.describe(),
     }

@@ -28,6 +28,11 @@ TEXEL = 0.004
 MARGIN = 2
 #: Finest value-noise lattice spacing, metres (shortest wavelength ~2x this).
 FINEST_SPACING = 0.016
+#: Texture styles of the scene: ``office`` (posters, books, planks, tiles: sharp edges and
+#: strong gradients) and ``smooth`` (slowly varying paint only, see :func:`smooth_texture`).
+TEXTURE_STYLES = ("office", "smooth")
+#: Finest lattice spacing of :func:`smooth_texture`, metres (shortest wavelength ~8 cm).
+SMOOTH_FINEST_SPACING = 0.04
 
 
 def _bspline_weights(frac: np.ndarray) -> np.ndarray:
@@ -346,4 +351,20 @@ def object_texture(width_m: float, height_m: float, rng: np.random.Generator,
     else:  # blotches: thresholded noise gives organic edges
         blot = np.tanh(3.0 * c.noise(0.09))
         c.img += 0.6 * blot
+    return c.finish()
+
+
+def smooth_texture(width_m: float, height_m: float, rng: np.random.Generator,
+                   periodic_x: bool = False) -> np.ndarray:
+    """Slowly varying, edge-free paint: value-noise octaves of lattice spacing 0.8 m down to
+    :data:`SMOOTH_FINEST_SPACING` (wavelengths 8 cm - 1.6 m), each octave 0.75 times as strong
+    as the one before.
+
+    In the default room (1.5-4 m away, fx = 525 px) the median intensity gradient is about
+    0.005 per pixel and only about 2 % of the pixels (mostly object outlines) reach the
+    fixed threshold 0.025 of ``AlignOptions.selection = "threshold"``, as on bare walls or
+    furniture; the office textures have 16 % there.
+    """
+    c = TextureCanvas(width_m, height_m, rng, periodic_x=periodic_x)
+    c.add_octaves(0.8, SMOOTH_FINEST_SPACING, 1.0, falloff=0.75)
     return c.finish()
