@@ -223,7 +223,13 @@ std::string optionsRepr(const AlignOptions& o) {
   }
   os << ", step_tolerance=" << o.step_tolerance << ", step_pixel_tolerance=" << o.step_pixel_tolerance << ", cost_tolerance=" << o.cost_tolerance << ", weight='"
      << toString(o.weight.type) << "', weight_param=" << o.weight.param << ", scale_estimator='"
-     << toString(o.scale.type) << "', min_gradient=" << o.min_gradient << ", geometric_weight=" << o.geometric_weight;
+     << toString(o.scale.type) << "', selection='" << toString(o.selection) << "'";
+  if (o.selection == SelectionRule::Threshold)
+    os << ", min_gradient=" << o.min_gradient;
+  else
+    os << ", selection_block=" << o.selection_block << ", selection_block_factor=" << o.selection_block_factor
+       << ", selection_floor=" << o.selection_floor << ", selection_density=" << o.selection_density;
+  os << ", geometric_weight=" << o.geometric_weight;
   if (o.geometric_weight > 0)
     os << ", depth_weight='" << toString(o.depth_weight.type) << "', depth_weight_param=" << o.depth_weight.param;
   if (o.joint_depth) os << ", joint_depth=True, joint_nu=" << o.joint_nu;
@@ -465,7 +471,20 @@ NB_MODULE(_core, m) {
                    "Scale of the photometric residuals: student_t (iterative, Kerl et al. 2013), mad, fixed.")
       .def_prop_rw("fixed_sigma", [](const AlignOptions& o) { return o.scale.fixed_sigma; },
                    [](AlignOptions& o, float s) { o.scale.fixed_sigma = s; })
-      .def_rw("min_gradient", &AlignOptions::min_gradient)
+      .def_prop_rw("selection", [](const AlignOptions& o) { return std::string(toString(o.selection)); },
+                   [](AlignOptions& o, const std::string& s) { o.selection = parseSelectionRule(s); },
+                   "Reference pixel selection: 'threshold' (|grad I| >= min_gradient / 2^level) or 'adaptive' "
+                   "(per block, relative to the level's own gradients, with a point budget: selection_*).")
+      .def_rw("min_gradient", &AlignOptions::min_gradient,
+              "selection='threshold': minimum |grad I| per pixel at level 0, halved per level.")
+      .def_rw("selection_block", &AlignOptions::selection_block,
+              "selection='adaptive': block side in pixels of level 0 (level l: max(8, block / 2^l) of its own).")
+      .def_rw("selection_block_factor", &AlignOptions::selection_block_factor,
+              "selection='adaptive': block threshold = factor * block median |grad I| + floor * mean |grad I|.")
+      .def_rw("selection_floor", &AlignOptions::selection_floor,
+              "selection='adaptive': weight of the level's mean |grad I| in every block threshold (> 0).")
+      .def_rw("selection_density", &AlignOptions::selection_density,
+              "selection='adaptive': at most this fraction of each level's pixels are selected, (0, 1].")
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
       .def_rw("joint_depth", &AlignOptions::joint_depth,
               "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "

@@ -30,6 +30,32 @@ struct RgbdFrame::Level {
   std::vector<std::pair<SelectionParams, std::unique_ptr<ReferencePoints>>> references;
 };
 
+const char* toString(SelectionRule r) {
+  switch (r) {
+    case SelectionRule::Threshold: return "threshold";
+    case SelectionRule::Adaptive: return "adaptive";
+  }
+  return "?";
+}
+
+SelectionRule parseSelectionRule(const std::string& s) {
+  if (s == "threshold") return SelectionRule::Threshold;
+  if (s == "adaptive") return SelectionRule::Adaptive;
+  throw std::invalid_argument("selection: expected 'threshold' or 'adaptive', got '" + s + "'");
+}
+
+void SelectionParams::validate() const {
+  if (!(min_gradient >= 0.f) || !std::isfinite(min_gradient))
+    throw std::invalid_argument("min_gradient: expected a finite value >= 0");
+  if (rule != SelectionRule::Threshold && rule != SelectionRule::Adaptive)
+    throw std::invalid_argument("selection: unknown rule");
+  if (block < 2 || block > 4096) throw std::invalid_argument("selection_block: expected 2..4096, got " + std::to_string(block));
+  if (!(block_factor >= 0.f) || !std::isfinite(block_factor))
+    throw std::invalid_argument("selection_block_factor: expected a finite value >= 0");
+  if (!(floor > 0.f) || !std::isfinite(floor)) throw std::invalid_argument("selection_floor: expected a finite value > 0");
+  if (!(density > 0.f && density <= 1.f)) throw std::invalid_argument("selection_density: expected a value in (0, 1]");
+}
+
 void FrameOptions::validate() const {
   if (!(min_depth >= 0.f) || !std::isfinite(min_depth))
     throw std::invalid_argument("min_depth must be finite and >= 0, got " + std::to_string(min_depth));
@@ -200,12 +226,114 @@ std::size_t packRow(const float* __restrict ir, const float* __restrict zr, cons
   return n;
 }
 
+const simd::Kernel<kernels::GradientRowFn> kGradientRow{&kernels::generic::gradientRow,
+                                                        DENSEVO_AVX2_KERNEL(kernels::avx2::gradientRow)};
+const simd::Kernel<kernels::MarkAdaptiveRowFn> kMarkAdaptiveRow{&kernels::generic::markAdaptiveRow,
+                                                                DENSEVO_AVX2_KERNEL(kernels::avx2::markAdaptiveRow)};
+
+using FloatBuffer = std::vector<float, DefaultInitAllocator<float>>;
+
+/// The per-column squared thresholds of the adaptive rule (see selectReferencePoints), one row
+/// of w floats per row of blocks: t2[by * w + u] for the block of column u. g2 holds |grad I|^2
+/// of the interior pixels (frame rows 1..h-2), -1 without depth.
+FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, std::size_t valid_pixels,
+                               const SelectionParams& p, int threads) {
+  const int B = p.block;
+  const int nbx = (w - 2 + B - 1) / B, nby = (h - 2 + B - 1) / B;
+  const std::size_t nblocks = static_cast<std::size_t>(nbx) * static_cast<std::size_t>(nby);
+  // Per block, over its pixels of even offset (a quarter of them, enough for a median and
+  // four times cheaper): the median of g^2, the sum of g and the count. Blocks are
+  // independent and the sums are added in block order: the same result for any thread count.
+  std::vector<float> median2(nblocks, 0.f);
+  std::vector<double> sum_g(nblocks, 0.0);
+  std::vector<std::size_t> count(nblocks, 0);
+  parallelFor(threads, nby, [&](int by) {
+    std::vector<float> sample;
+    sample.reserve(static_cast<std::size_t>((B / 2 + 1) * (B / 2 + 1)));
+    const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
+    for (int bx = 0; bx < nbx; ++bx) {
+      const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
+      sample.clear();
+      double s = 0;
+      for (int v = v0; v < v1; v += 2) {
+        const float* row = g2.data() + static_cast<std::ptrdiff_t>(v) * w;
+        for (int u = u0; u < u1; u += 2)
+          if (row[u] >= 0.f) {
+            sample.push_back(row[u]);
+            s += std::sqrt(static_cast<double>(row[u]));
+          }
+      }
+      const std::size_t b = static_cast<std::size_t>(by) * nbx + bx;
+      count[b] = sample.size();
+      sum_g[b] = s;
+      if (!sample.empty()) {
+        auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
+        std::nth_element(sample.begin(), mid, sample.end());
+        median2[b] = *mid;
+      }
+    }
+  });
+  double total_g = 0;
+  std::size_t sampled = 0;
+  for (std::size_t b = 0; b < nblocks; ++b) {
+    total_g += sum_g[b];
+    sampled += count[b];
+  }
+  // No pixel with depth: nothing passes (g2 < 0 everywhere).
+  const float scale = sampled > 0 ? static_cast<float>(total_g / static_cast<double>(sampled)) : 0.f;
+  std::vector<float> t2(nblocks);
+  for (std::size_t b = 0; b < nblocks; ++b) {
+    const float t = p.block_factor * std::sqrt(median2[b]) + p.floor * scale;
+    t2[b] = t * t;
+  }
+
+  // The budget: when the subsample says that more than `density` of the level's pixels pass,
+  // raise every threshold by the common factor that keeps that share of the subsample (the
+  // k-th largest ratio g^2 / t_b^2 among the passing sampled pixels).
+  if (p.density < 1.f && sampled > 0) {
+    std::vector<float> ratio;
+    for (int by = 0; by < nby; ++by) {
+      const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
+      for (int v = v0; v < v1; v += 2) {
+        const float* row = g2.data() + static_cast<std::ptrdiff_t>(v) * w;
+        for (int bx = 0; bx < nbx; ++bx) {
+          const float tb = t2[static_cast<std::size_t>(by) * nbx + bx];
+          const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
+          for (int u = u0; u < u1; u += 2)
+            if (row[u] >= tb && row[u] > 0.f) ratio.push_back(tb > 0.f ? row[u] / tb : INFINITY);
+        }
+      }
+    }
+    // Sampled pixels stand for valid_pixels / sampled pixels each.
+    const double budget = static_cast<double>(p.density) * static_cast<double>(w) * static_cast<double>(h);
+    const double per_sample = static_cast<double>(valid_pixels) / static_cast<double>(sampled);
+    const std::size_t keep = static_cast<std::size_t>(budget / per_sample);
+    if (ratio.size() > keep && keep > 0) {
+      auto kth = ratio.begin() + static_cast<std::ptrdiff_t>(keep - 1);
+      std::nth_element(ratio.begin(), kth, ratio.end(), [](float a, float b) { return a > b; });
+      const float r = *kth;
+      for (float& t : t2) t *= r;
+    } else if (keep == 0) {
+      for (float& t : t2) t = INFINITY;
+    }
+  }
+
+  FloatBuffer columns(static_cast<std::size_t>(nby) * static_cast<std::size_t>(w));
+  for (int by = 0; by < nby; ++by) {
+    float* row = columns.data() + static_cast<std::ptrdiff_t>(by) * w;
+    row[0] = row[w - 1] = INFINITY;  // the border is never read
+    for (int u = 1; u < w - 1; ++u) row[u] = t2[static_cast<std::size_t>(by) * nbx + (u - 1) / B];
+  }
+  return columns;
+}
+
 }  // namespace
 
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
                                       const PinholeCamera& cam, const SelectionParams& params, int threads) {
   if (I.width != Z.width || I.height != Z.height || I.width != cam.width() || I.height != cam.height())
     throw std::invalid_argument("selectReferencePoints: intensity, depth and camera sizes differ");
+  params.validate();
   const int w = I.width, h = I.height;
   ReferencePoints pts;
   if (w < 3 || h < 3) return pts;
@@ -227,24 +355,53 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
   std::vector<std::uint8_t, DefaultInitAllocator<std::uint8_t>> keep(I.size());  // written before read
   std::vector<std::size_t> count(static_cast<std::size_t>(parts), 0);
 
-  parallelFor(run_threads, parts, [&](int k) {
-    const int wl = w;
-    const float g2 = g2min;
-    const bool dt = depth_term;
-    const kernels::MarkRowFn mark = kMarkRow.get();
-    int n = 0;
-    for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
-      const float* ir = I.row(v);
-      const float* iu = I.row(v - 1);
-      const float* id = I.row(v + 1);
-      const float* zr = Z.row(v);
-      const float* zu = Z.row(v - 1);
-      const float* zd = Z.row(v + 1);
-      std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
-      n += mark(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
-    }
-    count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
-  });
+  if (params.rule == SelectionRule::Adaptive) {
+    // Pass 0: |grad I|^2 of every interior pixel (-1 without depth); then the thresholds of the
+    // blocks from their statistics; pass 1 marks against them.
+    FloatBuffer g2(I.size());  // rows 1..h-2, columns 1..w-2 written before read
+    parallelFor(run_threads, parts, [&](int k) {
+      const kernels::GradientRowFn grad = kGradientRow.get();
+      int n = 0;
+      for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v)
+        n += grad(I.row(v), I.row(v - 1), I.row(v + 1), Z.row(v), g2.data() + static_cast<std::ptrdiff_t>(v) * w, w);
+      count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
+    });
+    std::size_t valid = 0;
+    for (std::size_t c : count) valid += c;
+    const FloatBuffer t2 = adaptiveThresholds(g2, w, h, valid, params, run_threads);
+    parallelFor(run_threads, parts, [&](int k) {
+      const kernels::MarkAdaptiveRowFn mark = kMarkAdaptiveRow.get();
+      const int wl = w;
+      const bool dt = depth_term;
+      int n = 0;
+      for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
+        const float* t2row = t2.data() + static_cast<std::ptrdiff_t>((v - 1) / params.block) * wl;
+        std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
+        n += mark(g2.data() + static_cast<std::ptrdiff_t>(v) * wl, t2row, Z.row(v), Z.row(v - 1), Z.row(v + 1), mask,
+                  wl, dt && (v & 1) == 0);
+      }
+      count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
+    });
+  } else {
+    parallelFor(run_threads, parts, [&](int k) {
+      const int wl = w;
+      const float g2 = g2min;
+      const bool dt = depth_term;
+      const kernels::MarkRowFn mark = kMarkRow.get();
+      int n = 0;
+      for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v) {
+        const float* ir = I.row(v);
+        const float* iu = I.row(v - 1);
+        const float* id = I.row(v + 1);
+        const float* zr = Z.row(v);
+        const float* zu = Z.row(v - 1);
+        const float* zd = Z.row(v + 1);
+        std::uint8_t* mask = keep.data() + static_cast<std::ptrdiff_t>(v) * wl;
+        n += mark(ir, iu, id, zr, zu, zd, mask, wl, g2, dt && (v & 1) == 0);
+      }
+      count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
+    });
+  }
 
   std::vector<std::size_t> offset(static_cast<std::size_t>(parts) + 1, 0);
   for (int k = 0; k < parts; ++k) offset[k + 1] = offset[k] + count[k];

@@ -4,6 +4,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -45,6 +46,24 @@ bool finitePositive(double v) { return std::isfinite(v) && v > 0; }
 
 }  // namespace
 
+SelectionParams AlignOptions::selectionAt(int level, bool depth_points) const {
+  SelectionParams p;
+  // Box-filter downsampling halves the noise of the intensity gradient at every level while
+  // edges keep their gradient, so the fixed threshold, set against the noise at full
+  // resolution, is halved per level: the same share of noise-only pixels is selected
+  // everywhere, and coarse levels keep the weak gradients that widen the basin of convergence.
+  p.min_gradient = std::ldexp(min_gradient, -level);
+  p.depth_term = depth_points;
+  p.rule = selection;
+  p.block = std::max(std::min(8, selection_block), selection_block >> std::min(level, 30));
+  p.block_factor = selection_block_factor;
+  p.floor = selection_floor;
+  // The budget is a number of points, the same on every level: selection_density of level 0's
+  // pixels (coarse levels, with a quarter of the pixels each, soon keep all that pass).
+  p.density = static_cast<float>(std::min(1.0, std::ldexp(static_cast<double>(selection_density), 2 * std::min(level, 30))));
+  return p;
+}
+
 void AlignOptions::validate() const {
   if (levels < 1 || levels > 12) bad("levels: expected 1..12, got " + std::to_string(levels));
   if (finest_level < 0 || finest_level >= levels)
@@ -71,6 +90,13 @@ void AlignOptions::validate() const {
   weight.validate();
   depth_weight.validate();
   if (!(min_gradient >= 0) || !std::isfinite(min_gradient)) bad("min_gradient: expected a finite value >= 0");
+  if (selection != SelectionRule::Threshold && selection != SelectionRule::Adaptive) bad("selection: unknown rule");
+  if (selection_block < 2 || selection_block > 4096)
+    bad("selection_block: expected 2..4096, got " + std::to_string(selection_block));
+  if (!(selection_block_factor >= 0) || !std::isfinite(selection_block_factor))
+    bad("selection_block_factor: expected a finite value >= 0");
+  if (!(selection_floor > 0) || !std::isfinite(selection_floor)) bad("selection_floor: expected a finite value > 0");
+  if (!(selection_density > 0 && selection_density <= 1)) bad("selection_density: expected a value in (0, 1]");
   if (!(geometric_weight >= 0) || !std::isfinite(geometric_weight)) bad("geometric_weight: expected a finite value >= 0");
   if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
   if (!(joint_depth_information > 0 && joint_depth_information <= 1))

@@ -176,12 +176,7 @@ void AlignmentProblem::setLevel(int l) {
   for (const TermState& t : terms_)
     if (t.active && t.spec.needs_depth && t.spec.adds_depth_points) depth_points = true;
   const PinholeCamera cam = ref_.levelCamera(l);
-  // Pixel selection of level l. Box-filter downsampling halves the noise of the intensity
-  // gradient at every level while edges keep their gradient, so the threshold, set against the
-  // noise at full resolution, is halved per level: the same share of noise-only pixels is
-  // selected everywhere, and coarse levels keep the weak gradients that widen the basin of
-  // convergence.
-  ctx_.ref = &ref_.referencePoints(l, SelectionParams{std::ldexp(opt_.min_gradient, -l), depth_points});
+  ctx_.ref = &ref_.referencePoints(l, opt_.selectionAt(l, depth_points));
   ctx_.cur_intensity = &cur_.intensityGradient(l);
   ctx_.cur_depth = depth ? &cur_.depthGradient(l) : nullptr;
   ctx_.fx = static_cast<float>(cam.fx());

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <vector>
 
 namespace densevo {
@@ -34,12 +35,33 @@ struct FrameOptions {
   void validate() const;
 };
 
+/// How the pixels of a reference level that carry intensity information are chosen.
+enum class SelectionRule {
+  /// |grad I| >= min_gradient: a fixed threshold, in intensity units per pixel of the level.
+  Threshold,
+  /// Thresholds relative to the level's own gradient statistics, per block (see
+  /// selectReferencePoints): invariant to a global gain and offset of the intensity, spread over
+  /// the image, at most `density` of the level's pixels.
+  Adaptive,
+};
+const char* toString(SelectionRule r);
+/// "threshold" or "adaptive"; throws std::invalid_argument naming `selection`.
+SelectionRule parseSelectionRule(const std::string& s);
+
 /// Which pixels of a reference level carry information (see RgbdFrame::referencePoints).
 struct SelectionParams {
-  float min_gradient = 0.f;  ///< minimum |grad I| (intensity units per pixel of that level)
+  float min_gradient = 0.f;  ///< Threshold: minimum |grad I| (intensity units per pixel of that level)
   bool depth_term = false;   ///< also keep pixels whose depth gradient is defined (geometric residual)
+  SelectionRule rule = SelectionRule::Threshold;
+  int block = 32;            ///< Adaptive: block side, pixels of the level (>= 2)
+  float block_factor = 1.f;  ///< Adaptive: weight of the block's median |grad I| in its threshold (>= 0)
+  float floor = 0.5f;        ///< Adaptive: weight of the level's mean |grad I| in every threshold (> 0)
+  float density = 1.f;       ///< Adaptive: at most this fraction of the level's pixels, (0, 1]
+  /// Throws std::invalid_argument naming the field outside its range.
+  void validate() const;
   bool operator==(const SelectionParams& o) const {
-    return min_gradient == o.min_gradient && depth_term == o.depth_term;
+    return min_gradient == o.min_gradient && depth_term == o.depth_term && rule == o.rule && block == o.block &&
+           block_factor == o.block_factor && floor == o.floor && density == o.density;
   }
 };
 
@@ -55,10 +77,24 @@ struct ReferencePoints {
   std::size_t size() const { return z.size(); }
 };
 
-/// The reference points of one level (what RgbdFrame::referencePoints keeps): pixels inside
-/// the one-pixel border with valid depth and |grad I| >= min_gradient (central differences),
-/// with depth_term also every pixel of even (u, v) whose depth gradient is defined, in raster
-/// order whatever the thread count. I, Z and cam must have the same size.
+/// The reference points of one level (what RgbdFrame::referencePoints keeps), in raster order
+/// whatever the thread count: pixels inside the one-pixel border with valid depth whose
+/// intensity gradient g = |grad I| (central differences) passes the rule, with depth_term also
+/// every pixel of even (u, v) whose depth gradient is defined. I, Z and cam must have the same size.
+///
+/// Threshold: g >= min_gradient.
+///
+/// Adaptive (after the region-adaptive thresholds of DSO, Engel, Koltun, Cremers, TPAMI 2018,
+/// Sec. 3.2, made relative): the interior is cut into blocks of `block` x `block` pixels. With
+/// m_b the median of g in block b and s the mean of g over the level (both over the pixels of
+/// even (u, v) with valid depth), block b keeps the pixels with
+///     g >= t_b = block_factor * m_b + floor * s,   and g > 0.
+/// Every threshold is proportional to the image's gradients, so a gain a > 0 and an offset of
+/// the intensity (I -> a I + c) select the same pixels; every block with texture keeps its
+/// strongest pixels, not only the image's strongest edges. When more than `density` of the
+/// level's pixels would pass, all thresholds are raised by one common factor r (g >= r t_b),
+/// chosen on the same subsample so that about `density` of the pixels are kept: the budget
+/// takes the weakest pixels of every block relative to its own threshold, the spread stays.
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
                                       const PinholeCamera& cam, const SelectionParams& params, int threads = 1);
 
@@ -90,9 +126,9 @@ class RgbdFrame {
   const Image<Texel4>& intensityGradient(int level) const;
   /// (Z, dZ/dx, dZ/dy, 0) of level `level`, NaN where depth or its gradient is missing.
   const Image<Texel4>& depthGradient(int level) const;
-  /// Selected reference points of level `level`: valid depth, inside the one-pixel border,
-  /// and |grad I| >= min_gradient; with depth_term also every pixel of even (u, v) whose depth
-  /// gradient is defined (geometric information only).
+  /// Selected reference points of level `level` (selectReferencePoints): valid depth, inside
+  /// the one-pixel border, and |grad I| passing params' rule; with depth_term also every pixel
+  /// of even (u, v) whose depth gradient is defined (geometric information only).
   const ReferencePoints& referencePoints(int level, const SelectionParams& params) const;
   /// Fraction of pixels with valid depth at full resolution (at level 1 when level 0 is not built).
   float validDepthRatio() const { return valid_depth_ratio_; }

@@ -3,6 +3,7 @@
 #pragma once
 
 #include "densevo/lie/se3.hpp"
+#include "densevo/odometry/frame.hpp"
 #include "densevo/robust/robust.hpp"
 
 #include <Eigen/Core>
@@ -62,7 +63,19 @@ struct AlignOptions {
   /// linearisation, warm-started from the last one, so a relative tolerance of 1e-3 suffices:
   /// a 0.1 % error in sigma changes the weights by less than 0.2 %.
   ScaleOptions scale = alignScaleDefaults();
-  float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255) at level 0, halved per level
+  // Reference pixel selection (selectReferencePoints in odometry/frame.hpp).
+  /// Threshold: |grad I| >= min_gradient / 2^level. Adaptive: per block, relative to the
+  /// level's own gradients, with a point budget (the selection_* options).
+  SelectionRule selection = SelectionRule::Threshold;
+  float min_gradient = 0.025f;  ///< Threshold: |grad I| per pixel (about 6.4/255) at level 0, halved per level
+  /// Adaptive: block side in pixels of level 0; level l uses max(8, selection_block / 2^l)
+  /// pixels of its own, i.e. the same image regions down to 8 pixels.
+  int selection_block = 32;
+  float selection_block_factor = 1.0f;  ///< Adaptive: t_b = factor * block median |grad I| + floor * mean |grad I|
+  float selection_floor = 0.5f;         ///< Adaptive: see selection_block_factor (> 0)
+  /// Adaptive: the point budget of every level, as a fraction (0, 1] of level 0's pixels
+  /// (level l: at most min(1, density 4^l) of its own pixels); 1 = no budget.
+  float selection_density = 1.0f;
   // Geometric term.
   /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
   /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry
@@ -107,6 +120,8 @@ struct AlignOptions {
 
   /// Throws std::invalid_argument naming the option and the expected range.
   void validate() const;
+  /// The selection parameters of pyramid level `level`.
+  SelectionParams selectionAt(int level, bool depth_points) const;
   int iterationsAt(int level) const {
     return level < static_cast<int>(max_iterations_per_level.size()) ? max_iterations_per_level[level]
                                                                       : max_iterations;
