@@ -222,6 +222,24 @@ TEST(Dispatch, CpuFeaturesAgreeWithTheCompilersDetection) {
 
 // ------------------------------------------------------------------ AVX2 against generic
 
+/// The selections compared on both kernel sets: the fixed threshold and the adaptive rule, with
+/// and without the depth term's points, the adaptive one with and without its budget.
+std::vector<SelectionParams> selectionsToCompare() {
+  std::vector<SelectionParams> out{SelectionParams{0.02f, false}, SelectionParams{0.02f, true}};
+  for (float density : {1.f, 0.1f})
+    for (bool depth : {false, true}) {
+      SelectionParams p;
+      p.rule = SelectionRule::Adaptive;
+      p.block = 16;
+      p.block_factor = 0.5f;
+      p.floor = 0.25f;
+      p.density = density;
+      p.depth_term = depth;
+      out.push_back(p);
+    }
+  return out;
+}
+
 TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
   SKIP_WITHOUT_AVX2();
   // 317: rows that are not a multiple of 8, so every kernel hands a remainder to the scalar code.
@@ -241,8 +259,7 @@ TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
           withKernels(set, [&] {
             f.depthGradient(l);
             f.intensityGradient(l);
-            f.referencePoints(l, {0.02f, false});
-            f.referencePoints(l, {0.02f, true});
+            for (const SelectionParams& p : selectionsToCompare()) f.referencePoints(l, p);
             return 0;
           });
         }
@@ -250,7 +267,7 @@ TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
         EXPECT_TRUE(bitIdentical(g->depth(l), a->depth(l)));
         EXPECT_TRUE(bitIdentical(g->intensityGradient(l), a->intensityGradient(l)));
         EXPECT_TRUE(bitIdentical(g->depthGradient(l), a->depthGradient(l)));
-        for (const SelectionParams p : {SelectionParams{0.02f, false}, SelectionParams{0.02f, true}}) {
+        for (const SelectionParams& p : selectionsToCompare()) {
           const ReferencePoints& pg = g->referencePoints(l, p);
           const ReferencePoints& pa = a->referencePoints(l, p);
           EXPECT_TRUE(bitIdenticalVec(pg.x, pa.x) && bitIdenticalVec(pg.y, pa.y) && bitIdenticalVec(pg.z, pa.z) &&
@@ -262,6 +279,7 @@ TEST(Kernels, FramePreparationIsBitIdenticalOnBothKernelSets) {
       EXPECT_GT(g->validDepthRatio(), 0.5f);
       EXPECT_LT(g->validDepthRatio(), 0.99f);
       EXPECT_GT(g->referencePoints(0, {0.02f, false}).size(), 1000u);
+      EXPECT_GT(g->referencePoints(0, selectionsToCompare()[2]).size(), 1000u);
     }
   }
 }

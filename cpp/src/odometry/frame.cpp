@@ -236,15 +236,15 @@ using FloatBuffer = std::vector<float, DefaultInitAllocator<float>>;
 /// The per-column squared thresholds of the adaptive rule (see selectReferencePoints), one row
 /// of w floats per row of blocks: t2[by * w + u] for the block of column u. g2 holds |grad I|^2
 /// of the interior pixels (frame rows 1..h-2), -1 without depth.
-FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, std::size_t valid_pixels,
-                               const SelectionParams& p, int threads) {
+FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, const SelectionParams& p, int threads) {
   const int B = p.block;
   const int nbx = (w - 2 + B - 1) / B, nby = (h - 2 + B - 1) / B;
   const std::size_t nblocks = static_cast<std::size_t>(nbx) * static_cast<std::size_t>(nby);
   // Per block, over its pixels of even offset (a quarter of them, enough for a median and
-  // four times cheaper): the median of g^2, the sum of g and the count. Blocks are
-  // independent and the sums are added in block order: the same result for any thread count.
-  std::vector<float> median2(nblocks, 0.f);
+  // four times cheaper): the median of g^2, the budget's quantile of g^2, the sum of g and the
+  // count. Blocks are independent and the sums are added in block order: the same result for
+  // any thread count.
+  std::vector<float> median2(nblocks, 0.f), quantile2(nblocks, 0.f);
   std::vector<double> sum_g(nblocks, 0.0);
   std::vector<std::size_t> count(nblocks, 0);
   parallelFor(threads, nby, [&](int by) {
@@ -266,10 +266,17 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, std::size_t 
       const std::size_t b = static_cast<std::size_t>(by) * nbx + bx;
       count[b] = sample.size();
       sum_g[b] = s;
-      if (!sample.empty()) {
-        auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
-        std::nth_element(sample.begin(), mid, sample.end());
-        median2[b] = *mid;
+      if (sample.empty()) continue;
+      auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
+      std::nth_element(sample.begin(), mid, sample.end());
+      median2[b] = *mid;
+      if (p.density < 1.f) {
+        // The k-th largest of the block's sample: at most `density` of its pixels pass.
+        const std::size_t k = std::max<std::size_t>(
+            1, static_cast<std::size_t>(static_cast<double>(p.density) * static_cast<double>(sample.size())));
+        auto kth = sample.end() - static_cast<std::ptrdiff_t>(k);
+        std::nth_element(sample.begin(), kth, sample.end());
+        quantile2[b] = *kth;
       }
     }
   });
@@ -281,48 +288,18 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, std::size_t 
   }
   // No pixel with depth: nothing passes (g2 < 0 everywhere).
   const float scale = sampled > 0 ? static_cast<float>(total_g / static_cast<double>(sampled)) : 0.f;
-  std::vector<float> t2(nblocks);
-  for (std::size_t b = 0; b < nblocks; ++b) {
-    const float t = p.block_factor * std::sqrt(median2[b]) + p.floor * scale;
-    t2[b] = t * t;
-  }
-
-  // The budget: when the subsample says that more than `density` of the level's pixels pass,
-  // raise every threshold by the common factor that keeps that share of the subsample (the
-  // k-th largest ratio g^2 / t_b^2 among the passing sampled pixels).
-  if (p.density < 1.f && sampled > 0) {
-    std::vector<float> ratio;
-    for (int by = 0; by < nby; ++by) {
-      const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
-      for (int v = v0; v < v1; v += 2) {
-        const float* row = g2.data() + static_cast<std::ptrdiff_t>(v) * w;
-        for (int bx = 0; bx < nbx; ++bx) {
-          const float tb = t2[static_cast<std::size_t>(by) * nbx + bx];
-          const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
-          for (int u = u0; u < u1; u += 2)
-            if (row[u] >= tb && row[u] > 0.f) ratio.push_back(tb > 0.f ? row[u] / tb : INFINITY);
-        }
-      }
-    }
-    // Sampled pixels stand for valid_pixels / sampled pixels each.
-    const double budget = static_cast<double>(p.density) * static_cast<double>(w) * static_cast<double>(h);
-    const double per_sample = static_cast<double>(valid_pixels) / static_cast<double>(sampled);
-    const std::size_t keep = static_cast<std::size_t>(budget / per_sample);
-    if (ratio.size() > keep && keep > 0) {
-      auto kth = ratio.begin() + static_cast<std::ptrdiff_t>(keep - 1);
-      std::nth_element(ratio.begin(), kth, ratio.end(), [](float a, float b) { return a > b; });
-      const float r = *kth;
-      for (float& t : t2) t *= r;
-    } else if (keep == 0) {
-      for (float& t : t2) t = INFINITY;
-    }
-  }
 
   FloatBuffer columns(static_cast<std::size_t>(nby) * static_cast<std::size_t>(w));
   for (int by = 0; by < nby; ++by) {
     float* row = columns.data() + static_cast<std::ptrdiff_t>(by) * w;
     row[0] = row[w - 1] = INFINITY;  // the border is never read
-    for (int u = 1; u < w - 1; ++u) row[u] = t2[static_cast<std::size_t>(by) * nbx + (u - 1) / B];
+    for (int bx = 0; bx < nbx; ++bx) {
+      const std::size_t b = static_cast<std::size_t>(by) * nbx + bx;
+      const float t = p.block_factor * std::sqrt(median2[b]) + p.floor * scale;
+      const float t2 = std::max(t * t, quantile2[b]);
+      const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
+      for (int u = u0; u < u1; ++u) row[u] = t2;
+    }
   }
   return columns;
 }
@@ -361,14 +338,10 @@ ReferencePoints selectReferencePoints(const ImageView<const float>& I, const Ima
     FloatBuffer g2(I.size());  // rows 1..h-2, columns 1..w-2 written before read
     parallelFor(run_threads, parts, [&](int k) {
       const kernels::GradientRowFn grad = kGradientRow.get();
-      int n = 0;
       for (int v = rangeBegin(k); v < rangeBegin(k + 1); ++v)
-        n += grad(I.row(v), I.row(v - 1), I.row(v + 1), Z.row(v), g2.data() + static_cast<std::ptrdiff_t>(v) * w, w);
-      count[static_cast<std::size_t>(k)] = static_cast<std::size_t>(n);
+        grad(I.row(v), I.row(v - 1), I.row(v + 1), Z.row(v), g2.data() + static_cast<std::ptrdiff_t>(v) * w, w);
     });
-    std::size_t valid = 0;
-    for (std::size_t c : count) valid += c;
-    const FloatBuffer t2 = adaptiveThresholds(g2, w, h, valid, params, run_threads);
+    const FloatBuffer t2 = adaptiveThresholds(g2, w, h, params, run_threads);
     parallelFor(run_threads, parts, [&](int k) {
       const kernels::MarkAdaptiveRowFn mark = kMarkAdaptiveRow.get();
       const int wl = w;

@@ -56,7 +56,7 @@ struct SelectionParams {
   int block = 32;            ///< Adaptive: block side, pixels of the level (>= 2)
   float block_factor = 1.f;  ///< Adaptive: weight of the block's median |grad I| in its threshold (>= 0)
   float floor = 0.5f;        ///< Adaptive: weight of the level's mean |grad I| in every threshold (> 0)
-  float density = 1.f;       ///< Adaptive: at most this fraction of the level's pixels, (0, 1]
+  float density = 1.f;       ///< Adaptive: at most about this fraction of each block's pixels, (0, 1]
   /// Throws std::invalid_argument naming the field outside its range.
   void validate() const;
   bool operator==(const SelectionParams& o) const {
@@ -90,11 +90,11 @@ struct ReferencePoints {
 /// even (u, v) with valid depth), block b keeps the pixels with
 ///     g >= t_b = block_factor * m_b + floor * s,   and g > 0.
 /// Every threshold is proportional to the image's gradients, so a gain a > 0 and an offset of
-/// the intensity (I -> a I + c) select the same pixels; every block with texture keeps its
-/// strongest pixels, not only the image's strongest edges. When more than `density` of the
-/// level's pixels would pass, all thresholds are raised by one common factor r (g >= r t_b),
-/// chosen on the same subsample so that about `density` of the pixels are kept: the budget
-/// takes the weakest pixels of every block relative to its own threshold, the spread stays.
+/// the intensity (I -> a I + c) select the same pixels, and every block with texture keeps its
+/// strongest pixels, not only the image's strongest edges. The point budget is per block: with
+/// density < 1, t_b is raised to the k-th largest g of the block's sample, k = density times
+/// its size, so that at most about `density` of every block's pixels (ties in g aside) and
+/// hence of the level's pixels are kept, spread like the texture.
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
                                       const PinholeCamera& cam, const SelectionParams& params, int threads = 1);
 

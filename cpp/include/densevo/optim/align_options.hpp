@@ -71,11 +71,12 @@ struct AlignOptions {
   /// Adaptive: block side in pixels of level 0; level l uses max(8, selection_block / 2^l)
   /// pixels of its own, i.e. the same image regions down to 8 pixels.
   int selection_block = 32;
-  float selection_block_factor = 1.0f;  ///< Adaptive: t_b = factor * block median |grad I| + floor * mean |grad I|
-  float selection_floor = 0.5f;         ///< Adaptive: see selection_block_factor (> 0)
-  /// Adaptive: the point budget of every level, as a fraction (0, 1] of level 0's pixels
-  /// (level l: at most min(1, density 4^l) of its own pixels); 1 = no budget.
-  float selection_density = 1.0f;
+  float selection_block_factor = 0.5f;  ///< Adaptive: t_b = factor * block median |grad I| + floor * mean |grad I|
+  float selection_floor = 0.25f;        ///< Adaptive: see selection_block_factor (> 0)
+  /// Adaptive: the point budget, as a fraction (0, 1] of the pixels of each block at level 0;
+  /// level l keeps at most min(1, density 4^l) of its blocks' pixels, i.e. the same number of
+  /// points in the same image regions. 1 = no budget.
+  float selection_density = 0.15f;
   // Geometric term.
   /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
   /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry
