@@ -1,7 +1,7 @@
 // Micro-benchmarks of the hot parts of the core on a ray-cast 640x480 pair: frame
 // preparation (conversion + pyramid + gradients + reference points), linearisation of one
 // level, one whole alignment. Prints medians over repetitions; run from bench/run_micro.sh
-// or directly: bench_core [repetitions] [threads].
+// or directly: bench_core [repetitions] [threads] [threshold|adaptive].
 #include "densevo/optim/align.hpp"
 
 #include "../../cpp/tests/test_scene.hpp"
@@ -40,7 +40,7 @@ int main(int argc, char** argv) {
 
   AlignOptions opt;
   opt.threads = threads;
-  const SelectionParams sel{opt.min_gradient, false};
+  if (argc > 3) opt.selection = parseSelectionRule(argv[3]);
   std::vector<double> t_frame, t_prepare, t_lin0, t_lin1, t_align, t_align_nocov;
   int iterations = 0;
   for (int r = 0; r < reps; ++r) {
@@ -49,7 +49,7 @@ int main(int argc, char** argv) {
     auto cur = test::makeFrame(cam, I1, Z1);
     auto b = Clock::now();
     for (int l = 0; l < opt.levels; ++l) {
-      ref->referencePoints(l, sel);
+      ref->referencePoints(l, opt.selectionAt(l, false));
       cur->intensityGradient(l);
     }
     auto c = Clock::now();
@@ -75,7 +75,7 @@ int main(int argc, char** argv) {
     auto j = Clock::now();
     t_align_nocov.push_back(ms(i, j));
   }
-  std::printf("threads %d, %d repetitions, medians in ms\n", threads, reps);
+  std::printf("threads %d, %d repetitions, selection %s, medians in ms\n", threads, reps, toString(opt.selection));
   std::printf("frame construction (convert)       %8.3f\n", median(t_frame));
   std::printf("frame preparation (pyramid+grad+ref)%7.3f\n", median(t_prepare));
   std::printf("linearize level 0                  %8.3f\n", median(t_lin0));

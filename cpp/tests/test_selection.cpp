@@ -250,6 +250,7 @@ TEST(Selection, ParametersAreValidatedAndNamed) {
   o = AlignOptions();
   o.selection = SelectionRule::Adaptive;
   o.selection_density = 0.1f;
+  o.selection_block = 32;
   EXPECT_EQ(o.selectionAt(0, false).block, 32);
   EXPECT_EQ(o.selectionAt(1, false).block, 16);
   EXPECT_EQ(o.selectionAt(3, false).block, 8);

@@ -233,6 +233,44 @@ const simd::Kernel<kernels::MarkAdaptiveRowFn> kMarkAdaptiveRow{&kernels::generi
 
 using FloatBuffer = std::vector<float, DefaultInitAllocator<float>>;
 
+/// Histogram bins of |grad I|^2 for the block statistics: a quarter octave of g^2 each (an
+/// eighth of an octave, 9 %, of g), read off the float's exponent and two leading mantissa
+/// bits, from 2^-40 (bin 0, which also holds 0 and everything below) to 2^4. Counting into
+/// bins has no data-dependent branch, where std::nth_element mispredicts on nearly every
+/// element of a small block (about 10x slower at 64 values); and a gain of a power of two
+/// moves every value by whole bins.
+constexpr int kBins = 176;
+constexpr int kBinOffset = (127 - 40) << 2;
+
+int binOf(float g2) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &g2, sizeof bits);
+  return std::clamp(static_cast<int>(bits >> 21) - kBinOffset, 0, kBins - 1);
+}
+
+/// The smallest value of bin b (its lower edge).
+float binEdge(int b) {
+  const std::uint32_t bits = static_cast<std::uint32_t>(b + kBinOffset) << 21;
+  float x;
+  std::memcpy(&x, &bits, sizeof x);
+  return x;
+}
+
+/// The k-th smallest (0-based, k < n) of the n values counted in hist, interpolated linearly
+/// inside its bin as if the bin's values were spread evenly over it.
+float binnedOrderStatistic(const std::uint16_t* hist, std::size_t k) {
+  std::size_t below = 0;
+  for (int b = 0; b < kBins; ++b) {
+    if (below + hist[b] > k) {
+      const float lo = binEdge(b), hi = binEdge(b + 1);
+      const float at = (static_cast<float>(k - below) + 0.5f) / static_cast<float>(hist[b]);
+      return lo + (hi - lo) * at;
+    }
+    below += hist[b];
+  }
+  return binEdge(kBins);
+}
+
 /// The per-column squared thresholds of the adaptive rule (see selectReferencePoints), one row
 /// of w floats per row of blocks: t2[by * w + u] for the block of column u. g2 holds |grad I|^2
 /// of the interior pixels (frame rows 1..h-2), -1 without depth.
@@ -241,43 +279,40 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, const Select
   const int nbx = (w - 2 + B - 1) / B, nby = (h - 2 + B - 1) / B;
   const std::size_t nblocks = static_cast<std::size_t>(nbx) * static_cast<std::size_t>(nby);
   // Per block, over its pixels of even offset (a quarter of them, enough for a median and
-  // four times cheaper): the median of g^2, the budget's quantile of g^2, the sum of g and the
-  // count. Blocks are independent and the sums are added in block order: the same result for
+  // four times cheaper): the median of g^2 and the budget's quantile of g^2 (to a quarter
+  // octave, from a histogram), the sum of g and the count. Blocks are independent and the sums are added in block order: the same result for
   // any thread count.
   std::vector<float> median2(nblocks, 0.f), quantile2(nblocks, 0.f);
   std::vector<double> sum_g(nblocks, 0.0);
   std::vector<std::size_t> count(nblocks, 0);
   parallelFor(threads, nby, [&](int by) {
-    std::vector<float> sample;
-    sample.reserve(static_cast<std::size_t>((B / 2 + 1) * (B / 2 + 1)));
+    std::uint16_t hist[kBins];
     const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
     for (int bx = 0; bx < nbx; ++bx) {
       const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
-      sample.clear();
+      std::fill(hist, hist + kBins, std::uint16_t{0});
+      std::size_t n = 0;
       double s = 0;
       for (int v = v0; v < v1; v += 2) {
         const float* row = g2.data() + static_cast<std::ptrdiff_t>(v) * w;
-        for (int u = u0; u < u1; u += 2)
-          if (row[u] >= 0.f) {
-            sample.push_back(row[u]);
-            s += std::sqrt(static_cast<double>(row[u]));
-          }
+        for (int u = u0; u < u1; u += 2) {
+          const float x = row[u];
+          if (x < 0.f) continue;  // no depth
+          ++hist[binOf(x)];
+          s += static_cast<double>(std::sqrt(x));
+          ++n;
+        }
       }
       const std::size_t b = static_cast<std::size_t>(by) * nbx + bx;
-      count[b] = sample.size();
+      count[b] = n;
       sum_g[b] = s;
-      if (sample.empty()) continue;
-      auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
-      std::nth_element(sample.begin(), mid, sample.end());
-      median2[b] = *mid;
-      if (p.density < 1.f) {
-        // The k-th largest of the block's sample: at most `density` of its pixels pass.
-        const std::size_t k = std::max<std::size_t>(
-            1, static_cast<std::size_t>(static_cast<double>(p.density) * static_cast<double>(sample.size())));
-        auto kth = sample.end() - static_cast<std::ptrdiff_t>(k);
-        std::nth_element(sample.begin(), kth, sample.end());
-        quantile2[b] = *kth;
-      }
+      if (n == 0) continue;
+      // The budget: the k-th largest of the block's sample, so that about `density` of its
+      // pixels pass at most; none with density = 1.
+      const std::size_t k =
+          std::max<std::size_t>(1, static_cast<std::size_t>(static_cast<double>(p.density) * static_cast<double>(n)));
+      median2[b] = binnedOrderStatistic(hist, n / 2);
+      quantile2[b] = p.density < 1.f ? binnedOrderStatistic(hist, n - std::min(k, n)) : 0.f;
     }
   });
   double total_g = 0;

@@ -29,9 +29,8 @@ using MarkRowFn = int (*)(const float* ir, const float* iu, const float* id, con
                           const float* zd, uint8_t* mask, int w, float g2min, int geometric_row);
 
 /// Adaptive selection, first pass on one row (frame_rows.inc): g2[u] = |grad I|^2 (central
-/// differences) for u in [1, w-1) with valid depth (zr[u] not NaN), -1 elsewhere; returns the
-/// number of valid pixels.
-using GradientRowFn = int (*)(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
+/// differences) for u in [1, w-1) with valid depth (zr[u] not NaN), -1 elsewhere.
+using GradientRowFn = void (*)(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
 
 /// Adaptive selection, marking pass on one row (frame_rows.inc): mask[u] = 1 for u in [1, w-1)
 /// with valid depth and either g2[u] >= t2[u] and g2[u] > 0, or (geometric_row, u even and a
@@ -42,7 +41,7 @@ using MarkAdaptiveRowFn = int (*)(const float* g2, const float* t2, const float*
 namespace generic {
 int markRow(const float* ir, const float* iu, const float* id, const float* zr, const float* zu, const float* zd,
             uint8_t* mask, int w, float g2min, int geometric_row);
-int gradientRow(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
+void gradientRow(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
 int markAdaptiveRow(const float* g2, const float* t2, const float* zr, const float* zu, const float* zd,
                     uint8_t* mask, int w, int geometric_row);
 }  // namespace generic
@@ -50,7 +49,7 @@ int markAdaptiveRow(const float* g2, const float* t2, const float* zr, const flo
 namespace avx2 {
 int markRow(const float* ir, const float* iu, const float* id, const float* zr, const float* zu, const float* zd,
             uint8_t* mask, int w, float g2min, int geometric_row);
-int gradientRow(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
+void gradientRow(const float* ir, const float* iu, const float* id, const float* zr, float* g2, int w);
 int markAdaptiveRow(const float* g2, const float* t2, const float* zr, const float* zu, const float* zd,
                     uint8_t* mask, int w, int geometric_row);
 int packRow(const float* ir, const float* zr, const uint8_t* mask, int u, int w, int v, float ifx, float cx,

@@ -32,17 +32,15 @@ int markRow(const float* __restrict ir, const float* __restrict iu, const float*
   return n;
 }
 
-int gradientRow(const float* __restrict ir, const float* __restrict iu, const float* __restrict id,
-                const float* __restrict zr, float* __restrict g2, int w) {
-  int n = 0;
+void gradientRow(const float* __restrict ir, const float* __restrict iu, const float* __restrict id,
+                 const float* __restrict zr, float* __restrict g2, int w) {
   for (int u = 1; u < w - 1; ++u) {
     const float gx = 0.5f * (ir[u + 1] - ir[u - 1]);
     const float gy = 0.5f * (id[u] - iu[u]);
-    const int valid = zr[u] == zr[u];
-    g2[u] = valid ? gx * gx + gy * gy : -1.f;
-    n += valid;
+    const int valid = zr[u] == zr[u];  // z == z: valid depth
+    // g when valid, else -1, without a branch (a select is not vectorised): g is finite.
+    g2[u] = (gx * gx + gy * gy) * static_cast<float>(valid) + static_cast<float>(valid - 1);
   }
-  return n;
 }
 
 int markAdaptiveRow(const float* __restrict g2, const float* __restrict t2, const float* __restrict zr,

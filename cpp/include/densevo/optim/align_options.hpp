@@ -66,11 +66,11 @@ struct AlignOptions {
   // Reference pixel selection (selectReferencePoints in odometry/frame.hpp).
   /// Threshold: |grad I| >= min_gradient / 2^level. Adaptive: per block, relative to the
   /// level's own gradients, with a point budget (the selection_* options).
-  SelectionRule selection = SelectionRule::Threshold;
+  SelectionRule selection = SelectionRule::Adaptive;
   float min_gradient = 0.025f;  ///< Threshold: |grad I| per pixel (about 6.4/255) at level 0, halved per level
   /// Adaptive: block side in pixels of level 0; level l uses max(8, selection_block / 2^l)
   /// pixels of its own, i.e. the same image regions down to 8 pixels.
-  int selection_block = 32;
+  int selection_block = 16;
   float selection_block_factor = 0.5f;  ///< Adaptive: t_b = factor * block median |grad I| + floor * mean |grad I|
   float selection_floor = 0.25f;        ///< Adaptive: see selection_block_factor (> 0)
   /// Adaptive: the point budget, as a fraction (0, 1] of the pixels of each block at level 0;
