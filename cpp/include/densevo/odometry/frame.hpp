@@ -90,11 +90,14 @@ struct ReferencePoints {
 /// even (u, v) with valid depth), block b keeps the pixels with
 ///     g >= t_b = block_factor * m_b + floor * s,   and g > 0.
 /// Every threshold is proportional to the image's gradients, so a gain a > 0 and an offset of
-/// the intensity (I -> a I + c) select the same pixels, and every block with texture keeps its
-/// strongest pixels, not only the image's strongest edges. The point budget is per block: with
-/// density < 1, t_b is raised to the k-th largest g of the block's sample, k = density times
-/// its size, so that at most about `density` of every block's pixels (ties in g aside) and
-/// hence of the level's pixels are kept, spread like the texture.
+/// the intensity (I -> a I + c) select about the same pixels (exactly the same when a is a
+/// power of two), and every block with texture keeps its strongest pixels, not only the
+/// image's strongest edges. The point budget is per block: with density < 1, t_b is raised to
+/// the k-th largest g of the block's sample, k = density times its size, so that about
+/// `density` of every block's pixels at most, and hence of the level's, are kept, spread like
+/// the texture. Medians and quantiles are read from histograms of g^2 in quarter octaves,
+/// interpolated linearly inside the bin (deterministic; a sort of every block would cost ten
+/// times the rest of the selection).
 ReferencePoints selectReferencePoints(const ImageView<const float>& I, const ImageView<const float>& Z,
                                       const PinholeCamera& cam, const SelectionParams& params, int threads = 1);
 
