@@ -15,7 +15,7 @@ from densevo.errors import InputError
 from densevo.options import align_options_from_dict
 
 #: Per-pair bound on the translation error against ground truth (mm). Measured on these three
-#: pairs: adaptive selection at most ~0.7 mm; the fixed threshold (the only rule before
+#: pairs: adaptive selection at most ~0.8 mm; the fixed threshold (the only rule before
 #: ``selection`` existed) 2-2.7 mm.
 BOUND_MM = 1.2
 
