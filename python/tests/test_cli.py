@@ -448,6 +448,18 @@ def test_synth_writes_a_sequence(tmp_path, capsys):
     assert (out_dir / "exposure.txt").is_file() and (out_dir / "moving_object.txt").is_file()
 
 
+def test_synth_smooth_low_contrast_texture(tmp_path, capsys):
+    out_dir = tmp_path / "smooth"
+    code, out, err = cli(capsys, "synth", out_dir, "--frames", 1, "--size", "64x48", "--texture", "smooth",
+                         "--contrast", 0.3, "--json")
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["texture"] == "smooth" and summary["contrast"] == 0.3
+    assert load_sequence(out_dir).read_frame(0)[0].shape == (48, 64, 3)
+    code, out, err = cli(capsys, "synth", tmp_path / "bad", "--contrast", 0)
+    assert code != 0 and "contrast" in err
+
+
 def test_demo_passes_and_writes_plot(tmp_path, capsys):
     plot = tmp_path / "demo.png"
     code, out, err = cli(capsys, "demo", "--frames", 6, "--size", "160x120", "--plot", plot,

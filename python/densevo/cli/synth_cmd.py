@@ -41,9 +41,20 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _contrast(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}")
+    return value
+
+
 def render(out: Path, frames: int, motion: str, dynamic: bool, brightness: bool, seed: int,
            size: Tuple[int, int], noise: bool = True, overwrite: bool = False,
-           supersample: int = 2, label: str = "rendering") -> Dict[str, Any]:
+           supersample: int = 2, label: str = "rendering", texture: str = "office",
+           contrast: float = 1.0) -> Dict[str, Any]:
     """Render with a progress bar on stderr; returns the summary of ``write_sequence``."""
     from .. import synth
 
@@ -52,7 +63,7 @@ def render(out: Path, frames: int, motion: str, dynamic: bool, brightness: bool,
         summary = synth.write_sequence(
             out, frames=frames, motion=motion, dynamic=dynamic, brightness_change=brightness,
             seed=seed, width=size[0], height=size[1], noise=noise, overwrite=overwrite,
-            supersample=supersample,
+            supersample=supersample, texture=texture, contrast=contrast,
             progress=lambda done, total: progress.update(done),
         )
     finally:
@@ -78,6 +89,11 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     p.add_argument("--dynamic", action="store_true", help="add an independently moving box")
     p.add_argument("--brightness", action="store_true",
                    help="ramp the global exposure over the sequence")
+    p.add_argument("--texture", choices=("office", "smooth"), default="office",
+                   help="office: posters, books, planks, tiles; smooth: slowly varying paint "
+                        "on every surface (weak gradients, no edges)")
+    p.add_argument("--contrast", type=_contrast, default=1.0,
+                   help="albedo range of every surface times this factor, in (0, 1] (1)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, help="scene and noise seed")
     p.add_argument("--size", type=parse_size, default=(640, 480), help="WxH (640x480)")
     p.add_argument("--no-noise", action="store_true", help="no sensor noise")
@@ -94,13 +110,15 @@ def synth_command(args: argparse.Namespace) -> int:
         raise InputError(f"output folder {out} is not empty (use --overwrite to write into it)")
     summary = render(args.out, args.frames, args.motion, args.dynamic, args.brightness,
                      args.seed, args.size, noise=not args.no_noise, overwrite=args.overwrite,
-                     supersample=args.supersample)
+                     supersample=args.supersample, texture=args.texture, contrast=args.contrast)
     if args.json:
         sys.stdout.write(json.dumps(summary, default=str) + "\n")
     else:
         w, h = args.size
         extras = (", dynamic" if args.dynamic else "") + (
             ", brightness change" if args.brightness else ""
+        ) + (f", {args.texture} texture" if args.texture != "office" else "") + (
+            f", contrast x{args.contrast:g}" if args.contrast != 1.0 else ""
         )
         sys.stdout.write(
             f"wrote {args.frames} frames ({w}x{h}, motion {args.motion}{extras}, seed "
