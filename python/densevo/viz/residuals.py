@@ -6,7 +6,8 @@ finest level (level 0) and in the reference frame's pixels, following the photom
 Kerl, Sturm, Cremers, ICRA 2013:
 
 - a reference pixel ``x`` with depth ``Z`` and intensity gradient ``|grad I_ref| >=
-  min_gradient`` (central differences, the tracker's point selection) is lifted,
+  min_gradient`` (central differences: the tracker's ``selection = "threshold"`` rule; its
+  default, ``"adaptive"``, keeps other pixels, so this is a display of similar pixels) is lifted,
   ``P = Z K^-1 [x; 1]``, moved, ``p = T_cur_ref P``, and projected, ``x' = pi(p)``;
 - ``r(x) = I_cur(x') - I_ref(x)``, with a bilinear lookup of ``I_cur``;
 - the scale ``sigma`` is the Student-t fixed point ``sigma^2 = mean(r^2 (nu + 1) / (nu +
