@@ -382,6 +382,13 @@ AlignOptions randomOptions(Random& rnd, int max_levels, CaseInfo& info) {
   o.weight = randomWeight(rnd);
   o.scale = randomScale(rnd);
   o.min_gradient = static_cast<float>(rnd.chance(0.3) ? 0.0 : rnd.uniform(0.0, 0.05));
+  o.selection = rnd.chance(0.5) ? SelectionRule::Adaptive : SelectionRule::Threshold;
+  if (o.selection == SelectionRule::Adaptive && rnd.chance(0.5)) {
+    o.selection_block = rnd.integer(2, 64);
+    o.selection_block_factor = static_cast<float>(rnd.uniform(0.0, 2.0));
+    o.selection_floor = static_cast<float>(rnd.uniform(0.01, 1.0));
+    o.selection_density = static_cast<float>(rnd.uniform(0.01, 1.0));
+  }
   if (rnd.chance(0.4)) {
     o.geometric_weight = rnd.uniform(0.0, 3.0);
     o.depth_weight = randomWeight(rnd);

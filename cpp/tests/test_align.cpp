@@ -186,7 +186,8 @@ TEST(Solver, LinearizeGradientIsTheCostDerivative) {
   p.scene.texture_scale = 0.4;
   p.render();
   AlignOptions opt;
-  opt.min_gradient = 0.0f;
+  opt.selection = SelectionRule::Threshold;
+  opt.min_gradient = 0.0f;  // every pixel with depth
   Aligner al(*p.ref, *p.cur, opt);
   const SE3d T = p.T_cur_ref * SE3d::exp((Vector6d() << 0.002, -0.001, 0.001, 0.001, 0.002, -0.001).finished());
   float sigma = -1.f;
@@ -266,6 +267,7 @@ TEST(Selection, GradientThresholdHalvesPerLevel) {
   RenderedPair p;
   p.render();
   AlignOptions opt;
+  opt.selection = SelectionRule::Threshold;
   opt.min_gradient = 0.04f;
   const AlignResult r = align(*p.ref, *p.cur, opt);
   ASSERT_EQ(static_cast<int>(r.levels.size()), opt.levels);
@@ -273,6 +275,19 @@ TEST(Selection, GradientThresholdHalvesPerLevel) {
     SelectionParams sel;
     sel.min_gradient = std::ldexp(opt.min_gradient, -st.level);
     EXPECT_EQ(st.points, p.ref->referencePoints(st.level, sel).size()) << st.level;
+  }
+}
+
+TEST(Selection, AdaptiveLevelsUseTheirOwnBlocksAndBudget) {
+  RenderedPair p;
+  p.render();
+  AlignOptions opt;
+  opt.selection = SelectionRule::Adaptive;
+  const AlignResult r = align(*p.ref, *p.cur, opt);
+  ASSERT_TRUE(r.ok);
+  for (const LevelStatistics& st : r.levels) {
+    EXPECT_EQ(st.points, p.ref->referencePoints(st.level, opt.selectionAt(st.level, false)).size()) << st.level;
+    EXPECT_GT(st.points, 300u) << st.level;
   }
 }
 
