@@ -258,7 +258,7 @@ float binEdge(int b) {
 
 /// The k-th smallest (0-based, k < n) of the n values counted in hist, interpolated linearly
 /// inside its bin as if the bin's values were spread evenly over it.
-float binnedOrderStatistic(const std::uint16_t* hist, std::size_t k) {
+float binnedOrderStatistic(const std::uint32_t* hist, std::size_t k) {
   std::size_t below = 0;
   for (int b = 0; b < kBins; ++b) {
     if (below + hist[b] > k) {
@@ -279,18 +279,18 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, const Select
   const int nbx = (w - 2 + B - 1) / B, nby = (h - 2 + B - 1) / B;
   const std::size_t nblocks = static_cast<std::size_t>(nbx) * static_cast<std::size_t>(nby);
   // Per block, over its pixels of even offset (a quarter of them, enough for a median and
-  // four times cheaper): the median of g^2 and the budget's quantile of g^2 (to a quarter
-  // octave, from a histogram), the sum of g and the count. Blocks are independent and the sums are added in block order: the same result for
-  // any thread count.
+  // four times cheaper): the median of g^2 and the budget's quantile of g^2 (from a histogram
+  // in quarter octaves), the sum of g and the count. Blocks are independent and the sums are
+  // added in block order: the same result for any thread count.
   std::vector<float> median2(nblocks, 0.f), quantile2(nblocks, 0.f);
   std::vector<double> sum_g(nblocks, 0.0);
   std::vector<std::size_t> count(nblocks, 0);
   parallelFor(threads, nby, [&](int by) {
-    std::uint16_t hist[kBins];
+    std::uint32_t hist[kBins];
     const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
     for (int bx = 0; bx < nbx; ++bx) {
       const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
-      std::fill(hist, hist + kBins, std::uint16_t{0});
+      std::fill(hist, hist + kBins, 0u);
       std::size_t n = 0;
       double s = 0;
       for (int v = v0; v < v1; v += 2) {
