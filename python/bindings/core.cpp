@@ -223,7 +223,8 @@ std::string optionsRepr(const AlignOptions& o) {
   }
   os << ", step_tolerance=" << o.step_tolerance << ", step_pixel_tolerance=" << o.step_pixel_tolerance << ", cost_tolerance=" << o.cost_tolerance << ", weight='"
      << toString(o.weight.type) << "', weight_param=" << o.weight.param << ", scale_estimator='"
-     << toString(o.scale.type) << "', min_gradient=" << o.min_gradient << ", geometric_weight=" << o.geometric_weight;
+     << toString(o.scale.type) << "', min_gradient=" << o.min_gradient << ", brightness='" << toString(o.brightness)
+     << "', geometric_weight=" << o.geometric_weight;
   if (o.geometric_weight > 0)
     os << ", depth_weight='" << toString(o.depth_weight.type) << "', depth_weight_param=" << o.depth_weight.param;
   if (o.joint_depth) os << ", joint_depth=True, joint_nu=" << o.joint_nu;
@@ -466,6 +467,12 @@ NB_MODULE(_core, m) {
       .def_prop_rw("fixed_sigma", [](const AlignOptions& o) { return o.scale.fixed_sigma; },
                    [](AlignOptions& o, float s) { o.scale.fixed_sigma = s; })
       .def_rw("min_gradient", &AlignOptions::min_gradient)
+      .def_prop_rw("brightness", [](const AlignOptions& o) { return std::string(toString(o.brightness)); },
+                   [](AlignOptions& o, const std::string& s) { o.brightness = parseBrightness(s); },
+                   "Brightness model of the photometric term: 'affine' estimates a gain and an offset, "
+                   "I2 ~ gain I1 + offset, with the motion; 'none' assumes equal exposure.")
+      .def_rw("brightness_max_gain", &AlignOptions::brightness_max_gain,
+              "Plausible gain range [1/max, max] (> 1); leaving it drops the brightness estimate.")
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
       .def_rw("joint_depth", &AlignOptions::joint_depth,
               "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "
@@ -550,6 +557,10 @@ NB_MODULE(_core, m) {
       .def_ro("valid_ratio", &AlignResult::valid_ratio)
       .def_ro("inlier_ratio", &AlignResult::inlier_ratio, "Share of residuals with |r| < inlier_threshold.")
       .def_ro("inflation", &AlignResult::inflation)
+      .def_ro("gain", &AlignResult::gain, "Affine brightness at the estimate: I2(w(x)) ~ gain I1(x) + offset.")
+      .def_ro("offset", &AlignResult::offset, "See gain (intensity in [0, 1]).")
+      .def_prop_ro("brightness", [](const AlignResult& r) { return std::string(toString(r.brightness)); },
+                   "off, estimated, ill_conditioned or out_of_range (the last two: dropped, gain 1, offset 0).")
       .def_ro("levels", &AlignResult::levels)
       .def("__repr__", [](const AlignResult& r) {
         std::ostringstream os;

@@ -19,6 +19,9 @@ namespace {
 /// the build's baseline).
 const simd::Kernel<kernels::AccumulateLanesFn> kAccumulateLanes{
     &kernels::generic::accumulateLanes, DENSEVO_AVX2_KERNEL(kernels::avx2::accumulateLanes)};
+/// The lane sums of the brightness rows of a block (accumulate_rows.inc).
+const simd::Kernel<kernels::AccumulateBrightnessLanesFn> kAccumulateBrightnessLanes{
+    &kernels::generic::accumulateBrightnessLanes, DENSEVO_AVX2_KERNEL(kernels::avx2::accumulateBrightnessLanes)};
 /// The weights and cost lanes of a block (accumulate_rows.inc).
 const simd::Kernel<kernels::WeighResidualsFn> kWeighResiduals{
     &kernels::generic::weighResiduals, DENSEVO_AVX2_KERNEL(kernels::avx2::weighResiduals)};
@@ -34,9 +37,10 @@ static_assert(static_cast<int>(WeightFunction::L2) == 0 && static_cast<int>(Weig
 /// separately (the loops over lanes vectorise); each block of 1024 residuals is summed in float
 /// and added to the double accumulator. The dispatched kernels form the weights of a block
 /// and sum the lanes of the normal equations (accumulate_kernels.hpp); the loss kernel K
-/// weighs the tail.
+/// weighs the tail. With i1 (the reference intensities of the residuals), the brightness rows
+/// too, from the same weights while the block is in cache.
 template <class K>
-void accumulateK(const float* r, const float* const* Jc, std::size_t n, float sigma, K kern,
+void accumulateK(const float* r, const float* const* Jc, const float* i1, std::size_t n, float sigma, K kern,
                  const RobustWeight& weight, double term_weight, NormalEquations& ne) {
   constexpr int L = 16;
   constexpr std::size_t kBlock = 1024;
@@ -45,6 +49,7 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
   alignas(64) float w[kBlock], wr[kBlock];
   const kernels::AccumulateLanesFn lanes = kAccumulateLanes.get();
   const kernels::WeighResidualsFn weigh = kWeighResiduals.get();
+  const kernels::AccumulateBrightnessLanesFn brightness_lanes = kAccumulateBrightnessLanes.get();
   const int type = static_cast<int>(weight.type);
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t end = std::min(n, s + kBlock);
@@ -63,6 +68,16 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
       packed[k] = t;
     }
     for (int l = 0; l < L; ++l) block_cost += cost[l];
+    float packed_ab[17] = {};
+    if (i1) {
+      alignas(64) float acc_ab[17][L];
+      brightness_lanes(w, wr, J, i1 + s, lanes_end, &acc_ab[0][0]);
+      for (int k = 0; k < 17; ++k) {
+        float t = 0;
+        for (int l = 0; l < L; ++l) t += acc_ab[k][l];
+        packed_ab[k] = t;
+      }
+    }
     for (std::size_t i = s + lanes_end; i < end; ++i) {  // tail
       const float ri = r[i];
       const float u = ri * inv;
@@ -73,8 +88,19 @@ void accumulateK(const float* r, const float* const* Jc, std::size_t n, float si
       for (int a = 0; a < 6; ++a)
         for (int c = a; c < 6; ++c) packed[k++] += wi * Ji[a] * Ji[c];
       for (int a = 0; a < 6; ++a) packed[21 + a] += wi * ri * Ji[a];
+      if (i1) {
+        const float ii = i1[i], wk = wi * ii, wri = wi * ri;
+        for (int a = 0; a < 6; ++a) packed_ab[a] += wk * Ji[a];
+        packed_ab[6] += wk * ii;
+        packed_ab[7] += wk;
+        packed_ab[8] += wri * ii;
+        for (int a = 0; a < 6; ++a) packed_ab[9 + a] += wi * Ji[a];
+        packed_ab[15] += wi;
+        packed_ab[16] += wri;
+      }
     }
     ne.addPacked(packed, block_cost * term_weight, end - s);
+    if (i1) ne.addBrightnessPacked(packed_ab);
   }
 }
 
@@ -115,19 +141,20 @@ double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight
 }
 
 void accumulateNormalEquations(const float* r, const float* const* J, std::size_t n, float sigma,
-                               const RobustWeight& weight, double term_weight, NormalEquations& ne) {
-  kernels::dispatch(weight, [&](auto kern) { accumulateK(r, J, n, sigma, kern, weight, term_weight, ne); });
+                               const RobustWeight& weight, double term_weight, NormalEquations& ne, const float* i1) {
+  kernels::dispatch(weight, [&](auto kern) { accumulateK(r, J, i1, n, sigma, kern, weight, term_weight, ne); });
 }
 
 NormalEquations accumulateChunks(const ResidualBuffer& buf, const Chunks& chunks, const std::size_t* counts,
                                  float sigma, const RobustWeight& weight, double term_weight,
-                                 std::vector<NormalEquations>& parts) {
+                                 std::vector<NormalEquations>& parts, bool brightness) {
   parts.assign(static_cast<std::size_t>(chunks.count), NormalEquations());
   chunks.run([&](int k) {
     const std::size_t b = chunks.begin[k];
     const float* J[6] = {buf.j[0].data() + b, buf.j[1].data() + b, buf.j[2].data() + b,
                          buf.j[3].data() + b, buf.j[4].data() + b, buf.j[5].data() + b};
-    accumulateNormalEquations(buf.r.data() + b, J, counts[k], sigma, weight, term_weight, parts[k]);
+    const float* i1 = brightness ? buf.i1.data() + b : nullptr;
+    accumulateNormalEquations(buf.r.data() + b, J, counts[k], sigma, weight, term_weight, parts[k], i1);
   });
   NormalEquations total;
   for (int k = 0; k < chunks.count; ++k) total += parts[k];  // fixed order: deterministic

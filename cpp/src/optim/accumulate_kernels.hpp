@@ -17,6 +17,15 @@ namespace kernels {
 /// Written once in accumulate_rows.inc.
 using AccumulateLanesFn = void (*)(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
 
+/// Lane sums of the brightness rows of the normal equations (normal_equations.hpp) over the
+/// first n residuals of a block (n a multiple of 16), with K_i = (i1[i], 1): for every lane l
+/// of 16, acc[16 k + l] sums, over the residuals i = l (mod 16) in residual order, for
+/// k = 0..16: w i1 J_0..5, w i1 i1, w i1, wr i1, then w J_0..5, w, wr (the order of
+/// NormalEquations::addBrightnessPacked). Float multiplies and adds, no fusion. acc: 17 x 16
+/// floats. Written once in accumulate_rows.inc.
+using AccumulateBrightnessLanesFn = void (*)(const float* w, const float* wr, const float* const* J, const float* i1,
+                                             size_t n, float* acc);
+
 /// The IRLS weights and the robust cost of the first n residuals of a block (n a multiple of
 /// 16): with u = r[i] inv, w[i] = weight(u) scale and wr[i] = w[i] r[i], and cost[l] is
 /// incremented by rho(u) for the residuals i = l (mod 16), in residual order. type is the
@@ -28,11 +37,15 @@ using WeighResidualsFn = void (*)(int type, float param, const float* r, size_t 
 
 namespace generic {
 void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
+void accumulateBrightnessLanes(const float* w, const float* wr, const float* const* J, const float* i1, size_t n,
+                               float* acc);
 void weighResiduals(int type, float param, const float* r, size_t n, float inv, float scale, float* w, float* wr,
                     float* cost);
 }  // namespace generic
 namespace avx2 {
 void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc);
+void accumulateBrightnessLanes(const float* w, const float* wr, const float* const* J, const float* i1, size_t n,
+                               float* acc);
 void weighResiduals(int type, float param, const float* r, size_t n, float inv, float scale, float* w, float* wr,
                     float* cost);
 }  // namespace avx2

@@ -59,7 +59,43 @@ void accumulateRowPair(const float* w, const float* wr, const float* const* J, s
   store8(acc + 16 * (21 + B) + 8 * half, gb);
 }
 
+/// The gain row (kGain: K = i1; 9 sums) or the offset row (K = 1; 8 sums) of the brightness
+/// block over the lanes [8 half, 8 half + 8) of every group of 16 residuals, in registers
+/// through the block as accumulateRowPair.
+template <bool kGain>
+void accumulateBrightnessRow(const float* w, const float* wr, const float* const* J, const float* i1, size_t n,
+                             int half, float* acc) {
+  constexpr int kFirst = kGain ? 0 : 9;
+  constexpr int kSums = kGain ? 9 : 8;
+  F8 s[kSums];
+  for (F8& x : s) x = set1(0.f);
+  for (size_t i = 8 * static_cast<size_t>(half); i < n; i += 16) {
+    const F8 wv = load8(w + i), wrv = load8(wr + i);
+    if (kGain) {
+      const F8 iv = load8(i1 + i);
+      const F8 wk = mul(wv, iv);
+      for (int c = 0; c < 6; ++c) s[c] = add(s[c], mul(wk, load8(J[c] + i)));
+      s[6] = add(s[6], mul(wk, iv));
+      s[7] = add(s[7], wk);
+      s[kSums - 1] = add(s[kSums - 1], mul(wrv, iv));
+    } else {
+      for (int c = 0; c < 6; ++c) s[c] = add(s[c], mul(wv, load8(J[c] + i)));
+      s[6] = add(s[6], wv);
+      s[kSums - 1] = add(s[kSums - 1], wrv);
+    }
+  }
+  for (int k = 0; k < kSums; ++k) store8(acc + 16 * (kFirst + k) + 8 * half, s[k]);
+}
+
 }  // namespace
+
+void accumulateBrightnessLanes(const float* w, const float* wr, const float* const* J, const float* i1, size_t n,
+                               float* acc) {
+  for (int half = 0; half < 2; ++half) {
+    accumulateBrightnessRow<true>(w, wr, J, i1, n, half, acc);
+    accumulateBrightnessRow<false>(w, wr, J, i1, n, half, acc);
+  }
+}
 
 void accumulateLanes(const float* w, const float* wr, const float* const* J, size_t n, float* acc) {
   // Pairs of rows (0 and 5, 1 and 4, 2 and 3: nine sums each), one pass over the Jacobians per

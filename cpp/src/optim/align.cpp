@@ -36,6 +36,17 @@ struct Aligner::Impl {
     const TermState* t = problem.find(name);
     return t && t->active ? t->total : 0;
   }
+  /// linearize at T after an evaluate at T; when that drops the brightness (ill-conditioned),
+  /// evaluated and linearised again without it.
+  NormalEquations linearizeAt(const SE3d& T) {
+    const bool before = problem.estimatesBrightness();
+    NormalEquations ne = problem.linearize();
+    if (before && !problem.estimatesBrightness()) {
+      problem.evaluate(T);
+      ne = problem.linearize();
+    }
+    return ne;
+  }
   AlignStatus decideStatus(AlignStatus status, bool have_final, const SE3d& initial, const SE3d& T,
                            const NormalEquations& ne, const MotionPrior& prior, AlignResult& res);
 };
@@ -73,6 +84,7 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
   bool have_final = false;
   AlignStatus status = AlignStatus::TooFewResiduals;
   const std::size_t min_res = static_cast<std::size_t>(opt.min_residuals);
+  bool brightness_started = false;
 
   for (int l = opt.levels - 1; l >= opt.finest_level; --l) {
     LevelStatistics st;
@@ -89,7 +101,18 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
       continue;
     }
     m.resetScales();  // each level starts its scale afresh: residual scales differ between levels
-    ne = m.linearize();
+    if (m.brightnessModel()) {
+      // The coarsest level used starts from the brightness of the image moments and holds it
+      // fixed: there the images are misaligned by up to a few pixels, and the least-squares
+      // gain of misaligned images shrinks towards 0 by their lack of correlation, which pulls
+      // the motion away with it (a minimum of the joint cost that is no alignment). The finer
+      // levels, from an estimate within about a pixel, estimate gain and offset with the motion.
+      const bool first = !brightness_started;
+      brightness_started = true;
+      m.setBrightnessSolve(!first || finest);
+      if (first && m.matchBrightnessMoments()) m.evaluate(T);
+    }
+    ne = impl_->linearizeAt(T);
     double cost = ne.cost + prior.cost(T);
     st.initial_cost = cost;
     double lambda = opt.lm_initial_lambda;
@@ -109,24 +132,37 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
         break;
       }
       const SE3d T_new = T * SE3d::exp(delta);
+      // The brightness moves with the pose: its back-substituted increment (problem.hpp).
+      const Eigen::Vector2d ab = m.brightness();
+      const Eigen::Vector2d ab_new = ab + m.brightnessStep(delta);
       st.costs.push_back(cost);
       st.step_norms.push_back(delta.norm());
+      if (m.estimatesBrightness() && !m.brightnessPlausible(ab_new)) {
+        // Not a plausible exposure change: estimate the motion without the model.
+        m.dropBrightness(BrightnessStatus::OutOfRange);
+        m.evaluate(T);
+        ne = impl_->linearizeAt(T);
+        cost = ne.cost + prior.cost(T);
+        continue;
+      }
       if (opt.step_pixel_tolerance > 0 && m.stepPixels(T, delta) < opt.step_pixel_tolerance) {
         // A sub-pixel-tolerance step changes neither the cost nor the estimate measurably:
         // take it without the evaluation, whose cost is that of a whole iteration. The
         // buffers (statistics, covariance) stay those at the previous estimate.
         T = T_new;
+        m.setBrightness(ab_new);
         m.setPendingStep(delta);
         status = AlignStatus::Converged;
         break;
       }
+      m.setBrightness(ab_new);
       m.evaluate(T_new, /*frozen=*/true);
       const double cost_new = m.primaryCount() >= min_res ? m.dataCost() + prior.cost(T_new)
                                                           : std::numeric_limits<double>::infinity();
       if (cost_new <= cost) {
         T = T_new;
         const double decrease = cost - cost_new;
-        ne = m.linearize();
+        ne = impl_->linearizeAt(T);
         cost = ne.cost + prior.cost(T);
         lambda = std::max(lambda * opt.lm_lambda_down, 1e-12);
         if (delta.norm() < opt.step_tolerance || decrease <= opt.cost_tolerance * std::abs(cost_new)) {
@@ -137,6 +173,7 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
         // The step did not lower the cost: restore the buffers at T where they are still
         // needed (the next LM step, the covariance of the finest level) and either stop (GN)
         // or damp more (LM).
+        m.setBrightness(ab);
         if (opt.solver == Solver::LevenbergMarquardt || finest) m.evaluate(T);
         if (opt.solver == Solver::GaussNewton) {
           status = AlignStatus::Converged;
@@ -167,6 +204,9 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
     if (status == AlignStatus::NonFiniteStep) break;
   }
   res.T_cur_ref = T;
+  res.brightness = m.brightnessStatus();
+  res.gain = m.brightness()(0);
+  res.offset = m.brightness()(1);
   res.status = impl_->decideStatus(status, have_final, initial, T, ne, prior, res);
   res.ok = (res.status == AlignStatus::Converged || res.status == AlignStatus::MaxIterations);
   return res;

@@ -24,6 +24,30 @@ Solver parseSolver(const std::string& s) {
   throw std::invalid_argument("solver: expected 'gn' or 'lm', got '" + s + "'");
 }
 
+const char* toString(Brightness b) {
+  switch (b) {
+    case Brightness::None: return "none";
+    case Brightness::Affine: return "affine";
+  }
+  return "?";
+}
+
+Brightness parseBrightness(const std::string& s) {
+  if (s == "none") return Brightness::None;
+  if (s == "affine") return Brightness::Affine;
+  throw std::invalid_argument("brightness: expected 'none' or 'affine', got '" + s + "'");
+}
+
+const char* toString(BrightnessStatus s) {
+  switch (s) {
+    case BrightnessStatus::Off: return "off";
+    case BrightnessStatus::Estimated: return "estimated";
+    case BrightnessStatus::IllConditioned: return "ill_conditioned";
+    case BrightnessStatus::OutOfRange: return "out_of_range";
+  }
+  return "?";
+}
+
 const char* toString(AlignStatus s) {
   switch (s) {
     case AlignStatus::Converged: return "converged";
@@ -71,6 +95,9 @@ void AlignOptions::validate() const {
   weight.validate();
   depth_weight.validate();
   if (!(min_gradient >= 0) || !std::isfinite(min_gradient)) bad("min_gradient: expected a finite value >= 0");
+  if (brightness != Brightness::None && brightness != Brightness::Affine) bad("brightness: expected 'none' or 'affine'");
+  if (!(brightness_max_gain > 1 && brightness_max_gain <= 100))
+    bad("brightness_max_gain: expected a value in (1, 100], got " + std::to_string(brightness_max_gain));
   if (!(geometric_weight >= 0) || !std::isfinite(geometric_weight)) bad("geometric_weight: expected a finite value >= 0");
   if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
   if (!(joint_depth_information > 0 && joint_depth_information <= 1))

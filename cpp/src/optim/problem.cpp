@@ -21,6 +21,11 @@ namespace {
 /// collapsed scale would weight the term without bound.
 constexpr float kMinInformativeDepthSigma = 1e-4f;
 
+/// Smallest 1 - rho^2 of the brightness block, rho = H_aa(0,1) / sqrt(H_aa(0,0) H_aa(1,1)): the
+/// weighted variance of the reference intensities over their weighted mean square. Below it
+/// the intensities are nearly uniform and gain and offset cannot be told apart.
+constexpr double kMinBrightnessSeparation = 1e-3;
+
 /// The 1/sigma of the first pass of iterateStudentTScale started at `sigma` (0 when the
 /// estimator is not the t iteration).
 float firstScaleInv(float sigma, const ScaleOptions& so) {
@@ -153,6 +158,11 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
     t.scale_pass.assign(chunks_.count, 0.0);
     terms_.push_back(std::move(t));
   }
+  // The brightness model acts on the photometric residual of the primary term.
+  if (opt_.brightness == Brightness::Affine && std::string(terms_.front().spec.term->name()) == "photometric") {
+    ctx_.brightness = true;
+    brightness_status_ = BrightnessStatus::Estimated;
+  }
 }
 
 AlignmentProblem::~AlignmentProblem() = default;
@@ -192,10 +202,73 @@ void AlignmentProblem::setLevel(int l) {
   const std::size_t n = ctx_.ref->size();
   for (TermState& t : terms_)
     if (t.active) {
-      t.buf->reserve(n);
+      t.buf->reserve(n, ctx_.brightness && &t == &terms_.front());
       if (t.buf2) t.buf2->reserve(n);
     }
   chunks_.split(n);
+}
+
+// ---- Affine brightness -------------------------------------------------------------------------
+
+void AlignmentProblem::setBrightness(const Eigen::Vector2d& ab) {
+  ctx_.gain = static_cast<float>(ab(0));
+  ctx_.offset = static_cast<float>(ab(1));
+}
+
+Eigen::Vector2d AlignmentProblem::brightnessStep(const Eigen::Matrix<double, 6, 1>& delta) const {
+  if (!estimatesBrightness()) return Eigen::Vector2d::Zero();
+  return -H_aa_inv_ * (b_a_ + H_pa_.transpose() * delta);
+}
+
+bool AlignmentProblem::matchBrightnessMoments() {
+  const TermState& t = terms_.front();
+  if (!ctx_.brightness || t.total < 2) return false;
+  // I2 = gain I1 + offset - r at the residuals' positions; sums in double.
+  double s1 = 0, s11 = 0, s2 = 0, s22 = 0;
+  for (int k = 0; k < chunks_.count; ++k) {
+    const float* r = t.buf->r.data() + chunks_.begin[k];
+    const float* i1 = t.buf->i1.data() + chunks_.begin[k];
+    for (std::size_t i = 0; i < t.count[k]; ++i) {
+      const double a = i1[i];
+      const double b = static_cast<double>(ctx_.gain) * a + static_cast<double>(ctx_.offset) - r[i];
+      s1 += a;
+      s11 += a * a;
+      s2 += b;
+      s22 += b * b;
+    }
+  }
+  const double n = static_cast<double>(t.total);
+  const double m1 = s1 / n, m2 = s2 / n;
+  const double v1 = s11 / n - m1 * m1, v2 = s22 / n - m2 * m2;
+  if (!(v1 > 1e-8 && v2 > 1e-8)) return false;
+  const double gain = std::sqrt(v2 / v1);
+  const Eigen::Vector2d ab(gain, m2 - gain * m1);
+  if (!brightnessPlausible(ab)) return false;
+  setBrightness(ab);
+  return true;
+}
+
+bool AlignmentProblem::brightnessPlausible(const Eigen::Vector2d& ab) const {
+  const double g = opt_.brightness_max_gain;
+  return ab.allFinite() && ab(0) >= 1.0 / g && ab(0) <= g && std::abs(ab(1)) < 1.0;
+}
+
+void AlignmentProblem::setBrightnessSolve(bool solve) {
+  brightness_solve_ = solve;
+  H_pa_.setZero();
+  H_aa_inv_.setZero();
+  b_a_.setZero();
+}
+
+void AlignmentProblem::dropBrightness(BrightnessStatus why) {
+  ctx_.brightness = false;
+  brightness_solve_ = false;
+  ctx_.gain = 1.f;
+  ctx_.offset = 0.f;
+  brightness_status_ = why;
+  H_pa_.setZero();
+  H_aa_inv_.setZero();
+  b_a_.setZero();
 }
 
 void AlignmentProblem::resetScales() {
@@ -366,13 +439,32 @@ NormalEquations AlignmentProblem::linearize() {
       std::fill(t.cost.begin(), t.cost.end(), 0.0);
       continue;
     }
-    NormalEquations part =
-        accumulateChunks(*t.buf, chunks_, t.count.data(), t.sigma, t.spec.weight, t.spec.term_weight, parts_);
+    const bool brightness = estimatesBrightness() && &t == &terms_.front();
+    NormalEquations part = accumulateChunks(*t.buf, chunks_, t.count.data(), t.sigma, t.spec.weight,
+                                            t.spec.term_weight, parts_, brightness);
     if (first) {
       ne = part;
       first = false;
     } else {
       ne += part;
+    }
+  }
+  if (estimatesBrightness()) {
+    // Eliminate (da, db): the exact Schur complement, so that the pose step is that of the
+    // full 8x8 system and the solver, prior, damping, degeneracy test and covariance keep
+    // working on 6x6 (see AlignOptions::brightness).
+    const Eigen::Matrix2d& A = ne.H_aa;
+    const double sep = A(0, 0) > 0 && A(1, 1) > 0 ? 1.0 - A(0, 1) * A(0, 1) / (A(0, 0) * A(1, 1)) : 0.0;
+    if (!(sep >= kMinBrightnessSeparation) || !ne.H_pa.allFinite() || !ne.b_a.allFinite()) {
+      dropBrightness(BrightnessStatus::IllConditioned);
+    } else {
+      H_pa_ = ne.H_pa;
+      H_aa_inv_ = A.inverse();
+      b_a_ = ne.b_a;
+      const Eigen::Matrix<double, 6, 2> K = H_pa_ * H_aa_inv_;
+      ne.H -= K * H_pa_.transpose();
+      ne.H = (0.5 * (ne.H + ne.H.transpose())).eval();
+      ne.b -= K * b_a_;
     }
   }
   return ne;

@@ -46,9 +46,12 @@ std::size_t evaluateWith(const simd::Kernel<kernels::EvaluateResidualsFn>& kerne
   in.cx = c.cx;
   in.cy = c.cy;
   in.zmin = c.min_depth;
+  in.gain = c.gain;
+  in.offset = c.offset;
   float* const j[6] = {out.j[0].data() + out_begin, out.j[1].data() + out_begin, out.j[2].data() + out_begin,
                        out.j[3].data() + out_begin, out.j[4].data() + out_begin, out.j[5].data() + out_begin};
-  return kernel.get()(in, begin, end, out.r.data() + out_begin, j, out.point.data() + out_begin);
+  float* const i1 = c.brightness && !out.i1.empty() ? out.i1.data() + out_begin : nullptr;
+  return kernel.get()(in, begin, end, out.r.data() + out_begin, j, out.point.data() + out_begin, i1);
 }
 
 }  // namespace

@@ -26,12 +26,14 @@ struct ResidualInput {
   float R[9];
   float t[3];
   float fx, fy, cx, cy, zmin;
+  float gain, offset;  ///< photometric: r = (gain I1 + offset) - I2 (1 and 0: the plain residual)
 };
 
 /// Residuals and Jacobian rows of the reference points [begin, end) (residuals.cpp, evaluated
 /// in blocks of 128 points: warp, bilinear lookups of the points inside the image, residual and
 /// Jacobian of the valid ones), written compactly to r[k], j[0..5][k] and point[k] (the index
-/// of the reference point) for k < the returned count. The lookup of the four channels at
+/// of the reference point) for k < the returned count, and, when i1 is not null, the
+/// reference intensity of the point to i1[k] (photometric only). The lookup of the four channels at
 /// (x, y), with T00, T01 the texels of the upper row, T10, T11 of the lower one and (ax, ay)
 /// the fractional position: top = ((1 - ax) T00, ax T01), mix = top + ay (bottom - top),
 /// value = mix.lo + mix.hi, with one rounding for ay (bottom - top) + top where FMA is used
@@ -40,15 +42,19 @@ struct ResidualInput {
 /// the same operations in both kernel sets (the same points in the same order).
 /// Written once in residuals_rows.inc.
 using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
-                                       int32_t* point);
+                                       int32_t* point, float* i1);
 
 namespace generic {
-size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
-size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                           float* i1);
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                     float* i1);
 }  // namespace generic
 namespace avx2 {
-size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
-size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point);
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                           float* i1);
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                     float* i1);
 }  // namespace avx2
 
 }  // namespace kernels

@@ -47,22 +47,24 @@ inline void sampleTexels(const float* texels, ptrdiff_t stride, const float* U, 
 /// Phase C over q valid points: residual and Jacobian row from the warped point
 /// p = (PX, PY, PZ), the reference point P = (X, Y, Z), the sampled value S0 and the gradient
 /// (SU, SV) already scaled by the focal lengths. Photometric (kDepth false):
-/// r = I1 - I2(pi(p)), a = -grad I2 dpi/dp; depth: r = Z2(pi(p)) - p_z, a = grad Z2 dpi/dp - e_z;
+/// r = (gain I1 + offset) - I2(pi(p)), a = -grad I2 dpi/dp, and I1 to i1 unless null (exact
+/// for gain 1 and offset 0, with or without fusion); depth: r = Z2(pi(p)) - p_z, a = grad Z2 dpi/dp - e_z;
 /// J = [R^T a; P x R^T a]. Restrict pointers so that the loop vectorises (the arrays never
 /// overlap).
 template <bool kDepth>
 inline void jacobianPhase(int q, const float* __restrict Rm, const float* __restrict X, const float* __restrict Y,
                           const float* __restrict Z, const float* __restrict PX, const float* __restrict PY,
                           const float* __restrict PZ, const float* __restrict I1, const float* __restrict S0,
-                          const float* __restrict SU, const float* __restrict SV, float* __restrict outr,
-                          float* __restrict j0, float* __restrict j1, float* __restrict j2, float* __restrict j3,
-                          float* __restrict j4, float* __restrict j5) {
+                          const float* __restrict SU, const float* __restrict SV, float gain, float offset,
+                          float* __restrict outr, float* __restrict j0, float* __restrict j1, float* __restrict j2,
+                          float* __restrict j3, float* __restrict j4, float* __restrict j5, float* __restrict i1) {
   const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
   const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
   // Eight points at a time with the multiply-adds of simd.hpp (fused in the AVX2 set, the same
   // operations as the scalar loop below otherwise); negation as a product by -1, exact.
   const F8 R00 = set1(r00), R01 = set1(r01), R02 = set1(r02), R10 = set1(r10), R11 = set1(r11), R12 = set1(r12);
   const F8 R20 = set1(r20), R21 = set1(r21), R22 = set1(r22), one = set1(1.f), minus = set1(-1.f);
+  const F8 G = set1(gain), O = set1(offset);
   int k = 0;
   for (; k + 8 <= q; k += 8) {
     const F8 iz = div(one, load8(PZ + k));
@@ -78,7 +80,9 @@ inline void jacobianPhase(int q, const float* __restrict Rm, const float* __rest
       a0 = mul(mul(minus, gu), iz);
       a1 = mul(mul(minus, gv), iz);
       a2 = mul(mul(g, iz), iz);
-      r = sub(load8(I1 + k), load8(S0 + k));
+      const F8 i = load8(I1 + k);
+      r = sub(fmadd(G, i, O), load8(S0 + k));
+      if (i1) store8(i1 + k, i);
     }
     const F8 b0 = fmadd(R20, a2, fmadd(R10, a1, mul(R00, a0)));
     const F8 b1 = fmadd(R21, a2, fmadd(R11, a1, mul(R01, a0)));
@@ -105,7 +109,8 @@ inline void jacobianPhase(int q, const float* __restrict Rm, const float* __rest
       a0 = -gu * iz;
       a1 = -gv * iz;
       a2 = (gu * PX[k] + gv * PY[k]) * iz * iz;
-      r = I1[k] - S0[k];
+      r = (gain * I1[k] + offset) - S0[k];
+      if (i1) i1[k] = I1[k];
     }
     const float b0 = r00 * a0 + r10 * a1 + r20 * a2;
     const float b1 = r01 * a0 + r11 * a1 + r21 * a2;
@@ -129,7 +134,7 @@ inline void jacobianPhase(int q, const float* __restrict Rm, const float* __rest
 ///     arrays -- written compactly to the output.
 template <bool kDepth>
 size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float* out_r, float* const* out_j,
-                       int32_t* out_point) {
+                       int32_t* out_point, float* out_i1) {
   constexpr int kBlock = 128;
   const float* texels = in.texels;
   const ptrdiff_t stride = in.stride;
@@ -139,6 +144,7 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
   const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
   const float t0 = in.t[0], t1 = in.t[1], t2 = in.t[2];
   const float fx = in.fx, fy = in.fy, cx = in.cx, cy = in.cy, zmin = in.zmin;
+  const float gain = in.gain, offset = in.offset;
   size_t k_out = 0;
 
   alignas(64) float U[kBlock], V[kBlock], PX[kBlock], PY[kBlock], PZ[kBlock];
@@ -179,11 +185,13 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
     float* const j[6] = {out_j[0] + k_out, out_j[1] + k_out, out_j[2] + k_out,
                          out_j[3] + k_out, out_j[4] + k_out, out_j[5] + k_out};
     int32_t* const pt = out_point + k_out;
+    float* const i1 = !kDepth && out_i1 ? out_i1 + k_out : nullptr;
     if (!kDepth && m == n) {
       // Every point of the block projects inside (the common case): the photometric lookups
       // cannot fail, so phase C reads the block's own arrays and nothing is copied.
       sampleTexels(texels, stride, U, V, nullptr, n, fx, fy, S0, SU, SV);
-      jacobianPhase<kDepth>(n, Rm, X, Y, Z, PX, PY, PZ, I1, S0, SU, SV, r, j[0], j[1], j[2], j[3], j[4], j[5]);
+      jacobianPhase<kDepth>(n, Rm, X, Y, Z, PX, PY, PZ, I1, S0, SU, SV, gain, offset, r, j[0], j[1], j[2], j[3], j[4],
+                            j[5], i1);
       for (int k = 0; k < n; ++k) pt[k] = static_cast<int32_t>(s) + k;
       k_out += static_cast<size_t>(n);
       continue;
@@ -209,7 +217,8 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
       ++q;
     }
     // C. residuals and Jacobians (vectorised over the valid points).
-    jacobianPhase<kDepth>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, r, j[0], j[1], j[2], j[3], j[4], j[5]);
+    jacobianPhase<kDepth>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, gain, offset, r, j[0], j[1], j[2], j[3],
+                          j[4], j[5], i1);
     for (int k = 0; k < q; ++k) pt[k] = static_cast<int32_t>(s) + idx[k];
     k_out += static_cast<size_t>(q);
   }
@@ -218,12 +227,14 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
 
 }  // namespace
 
-size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point) {
-  return evaluateBlocked<false>(in, begin, end, r, j, point);
+size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                           float* i1) {
+  return evaluateBlocked<false>(in, begin, end, r, j, point, i1);
 }
 
-size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point) {
-  return evaluateBlocked<true>(in, begin, end, r, j, point);
+size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
+                     float* i1) {
+  return evaluateBlocked<true>(in, begin, end, r, j, point, i1);
 }
 
 }  // namespace DENSEVO_ROWS_NAMESPACE

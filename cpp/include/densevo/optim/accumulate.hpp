@@ -53,9 +53,13 @@ double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight
 /// H += sum_i w_i J_i^T J_i, b += sum_i w_i r_i J_i^T, cost += sum_i rho(u_i) term_weight,
 /// count += n, with u_i = r_i / sigma and w_i = weight(u_i) term_weight / sigma^2. Only the
 /// upper triangle of H is formed (see NormalEquations::symmetrize). Blocks of 1024 residuals
-/// are summed in float in 16 lanes, each block then added in double.
+/// are summed in float in 16 lanes, each block then added in double. With i1 (the reference
+/// intensities I1 of the residuals), also the brightness block of the affine model
+/// (NormalEquations::H_pa, H_aa, b_a, with K_i = (I1_i, 1)) from the same weights, in the same
+/// blocks.
 void accumulateNormalEquations(const float* r, const float* const* J, std::size_t n, float sigma,
-                               const RobustWeight& weight, double term_weight, NormalEquations& ne);
+                               const RobustWeight& weight, double term_weight, NormalEquations& ne,
+                               const float* i1 = nullptr);
 
 /// Adds to packed[0..27) (the 21 upper-triangle entries of H, row-major, then the 6 of b) the
 /// sums w_i J_i^T J_i and wr_i J_i^T over i < n, with explicit weights w and weighted residuals
@@ -64,9 +68,10 @@ void accumulateWeightedBlock(const float* w, const float* wr, const float* const
 
 /// The normal equations of one term over its chunk segments (counts[k] residuals from
 /// chunks.begin[k]), the chunks in parallel and their sums added in chunk order; symmetric.
-/// `parts` is working memory (one entry per chunk).
+/// `parts` is working memory (one entry per chunk). With `brightness`, the brightness block
+/// too, from buf.i1.
 NormalEquations accumulateChunks(const ResidualBuffer& buf, const Chunks& chunks, const std::size_t* counts,
                                  float sigma, const RobustWeight& weight, double term_weight,
-                                 std::vector<NormalEquations>& parts);
+                                 std::vector<NormalEquations>& parts, bool brightness = false);
 
 }  // namespace densevo

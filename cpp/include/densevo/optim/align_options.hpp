@@ -18,6 +18,26 @@ const char* toString(Solver s);
 /// "gn" / "gauss_newton" or "lm" / "levenberg_marquardt"; throws std::invalid_argument.
 Solver parseSolver(const std::string& s);
 
+/// Photometric brightness model (AlignOptions::brightness).
+enum class Brightness {
+  None,    ///< r = I1 - I2(w(x)): the two images have the same exposure
+  Affine,  ///< r = (a I1 + b) - I2(w(x)), gain a and offset b estimated with the motion
+};
+const char* toString(Brightness b);
+/// "none" or "affine"; throws std::invalid_argument.
+Brightness parseBrightness(const std::string& s);
+
+/// What became of the brightness estimate of an alignment (AlignResult::brightness).
+enum class BrightnessStatus {
+  Off,             ///< not estimated (brightness = none, or the joint photometric + depth term)
+  Estimated,       ///< gain and offset estimated with the motion
+  IllConditioned,  ///< the reference intensities cannot separate gain from offset (nearly
+                   ///< uniform): dropped, the motion estimated with gain 1, offset 0
+  OutOfRange,      ///< a step left the plausible range (AlignOptions::brightness_max_gain, |b| < 1):
+                   ///< dropped, the motion estimated with gain 1, offset 0
+};
+const char* toString(BrightnessStatus s);
+
 /// Outcome of an alignment. Only Converged and MaxIterations are usable estimates.
 enum class AlignStatus {
   Converged,        ///< the step or the relative cost decrease fell below its tolerance
@@ -63,6 +83,14 @@ struct AlignOptions {
   /// a 0.1 % error in sigma changes the weights by less than 0.2 %.
   ScaleOptions scale = alignScaleDefaults();
   float min_gradient = 0.025f;  ///< reference pixel selection: |grad I| per pixel (about 6.4/255) at level 0, halved per level
+  /// Brightness model of the photometric term: with Affine, a gain a and an offset b of the
+  /// current image against the reference one, estimated with the motion in the same
+  /// Gauss-Newton/LM iterations (the 2x2 block eliminated by its Schur complement), coarse to
+  /// fine from (1, 0). Not used by the joint photometric + depth term (status Off).
+  Brightness brightness = Brightness::None;
+  /// Plausible range of the gain between the two frames, [1 / max, max] (> 1); a step that leaves
+  /// it (or |offset| >= 1) drops the estimate (BrightnessStatus::OutOfRange).
+  double brightness_max_gain = 2.0;
   // Geometric term.
   /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
   /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry
@@ -145,6 +173,10 @@ struct AlignResult {
   double inlier_ratio = 0;   ///< finest level: share of residuals with |r| < inlier_threshold
   double inflation = 1;      ///< trace(covariance * information) / 6: how much the HAC
                              ///< estimate widens the independent-pixel covariance
+  /// The affine brightness at the estimate, I2(w(x)) ~ gain I1(x) + offset (1 and 0 unless
+  /// `brightness` is Estimated).
+  double gain = 1, offset = 0;
+  BrightnessStatus brightness = BrightnessStatus::Off;
   std::vector<LevelStatistics> levels;  ///< coarsest first
 };
 

@@ -103,7 +103,11 @@ class AlignmentProblem {
   /// (when > 0) are formed in the same pass, while the chunk's residuals are in cache.
   void evaluate(const SE3d& T, bool frozen = false);
   /// Scales of the active terms (warm-started from their sigma) and the normal equations of
-  /// the data, from the last evaluate; sets each term's reference_count.
+  /// the data, from the last evaluate; sets each term's reference_count. While the brightness
+  /// is estimated, the 6x6 system returned is the Schur complement of the brightness block,
+  /// H - H_pa H_aa^-1 H_pa^T and b - H_pa H_aa^-1 b_a (the pose's marginal information), and
+  /// the block is kept for brightnessStep. A block that cannot separate gain from offset drops
+  /// the brightness (IllConditioned); the caller then evaluates and linearises again.
   NormalEquations linearize();
   /// Data cost of the last (frozen) evaluate, each term's cost normalised to its
   /// reference_count, so that points leaving the image do not look like a cost decrease.
@@ -120,6 +124,33 @@ class AlignmentProblem {
   /// Largest displacement (pixels of the level) that delta applied at T causes on a sample of
   /// the reference points, to first order.
   double stepPixels(const SE3d& T, const Eigen::Matrix<double, 6, 1>& delta) const;
+  // ---- Affine brightness (AlignOptions::brightness) of the primary photometric term ----
+  /// Whether the affine model is in use (Affine, a photometric primary term, not dropped): the
+  /// residuals are compensated and carry their I1.
+  bool brightnessModel() const { return ctx_.brightness; }
+  /// Whether linearize estimates the gain and offset (the model, and setBrightnessSolve(true));
+  /// otherwise they are held at brightness().
+  bool estimatesBrightness() const { return ctx_.brightness && brightness_solve_; }
+  void setBrightnessSolve(bool solve);
+  /// The (gain, offset) that evaluate uses.
+  Eigen::Vector2d brightness() const { return {ctx_.gain, ctx_.offset}; }
+  void setBrightness(const Eigen::Vector2d& gain_offset);
+  BrightnessStatus brightnessStatus() const { return brightness_status_; }
+  /// The brightness increment that goes with the pose increment delta in the system that the
+  /// last linearize reduced: dab = -H_aa^-1 (b_a + H_pa^T delta) (zero when not estimated).
+  Eigen::Vector2d brightnessStep(const Eigen::Matrix<double, 6, 1>& delta) const;
+  /// A starting (gain, offset) that does not depend on the alignment: the means and standard
+  /// deviations of I1 and of I2(w(x)) over the primary term's residuals of the last evaluate
+  /// matched, gain = std(I2) / std(I1), offset = mean(I2) - gain mean(I1). (A least-squares
+  /// estimate from misaligned images shrinks the gain towards 0 by their lack of correlation.)
+  /// Returns false, changing nothing, without residuals or contrast.
+  bool matchBrightnessMoments();
+  /// Whether (gain, offset) lies in the plausible range (brightness_max_gain, |offset| < 1).
+  bool brightnessPlausible(const Eigen::Vector2d& gain_offset) const;
+  /// Stops estimating the brightness for the rest of the alignment, with gain 1, offset 0 from
+  /// the next evaluate; `why` becomes the brightness status.
+  void dropBrightness(BrightnessStatus why);
+
   /// Residuals of the primary term in the last evaluate.
   std::size_t primaryCount() const { return terms_.front().total; }
   /// Share of the primary term's residuals with |r| < threshold.
@@ -148,6 +179,11 @@ class AlignmentProblem {
   LevelContext ctx_;
   int level_ = -1;
   float pending_[6] = {0, 0, 0, 0, 0, 0};
+  BrightnessStatus brightness_status_ = BrightnessStatus::Off;
+  bool brightness_solve_ = true;
+  Eigen::Matrix<double, 6, 2> H_pa_ = Eigen::Matrix<double, 6, 2>::Zero();  // brightness block of
+  Eigen::Matrix2d H_aa_inv_ = Eigen::Matrix2d::Zero();                      // the last linearize
+  Eigen::Vector2d b_a_ = Eigen::Vector2d::Zero();
 };
 
 }  // namespace densevo

@@ -21,14 +21,19 @@
 namespace densevo {
 
 /// Structure-of-arrays store of residuals: value, Jacobian row (6 floats) and the index of the
-/// reference point. Sized once (capacity = number of reference points), then reused.
+/// reference point. Sized once (capacity = number of reference points), then reused. With the
+/// affine brightness model (LevelContext::brightness) the photometric term also writes the
+/// reference intensity I1 of every residual to `i1`: the Jacobian of r w.r.t. the gain is I1,
+/// w.r.t. the offset 1.
 struct ResidualBuffer {
   std::vector<float> r;
   std::vector<float> j[6];
+  std::vector<float> i1;
   std::vector<std::int32_t> point;
   std::size_t count = 0;
 
-  void reserve(std::size_t n) {
+  void reserve(std::size_t n, bool intensity = false) {
+    if (intensity && i1.size() < n) i1.resize(n);
     if (r.size() >= n) return;
     r.resize(n);
     for (auto& c : j) c.resize(n);
@@ -43,6 +48,12 @@ struct LevelContext {
   const Image<Texel4>* cur_depth = nullptr;      ///< (Z2, dZ2/du, dZ2/dv, 0), NaN = missing
   float fx = 0, fy = 0, cx = 0, cy = 0;           ///< intrinsics of this level
   float min_depth = 0.1f;                         ///< warped points nearer than this are dropped
+  /// Affine brightness of the photometric residual, r = (gain I1 + offset) - I2(pi(p)): the
+  /// current image seen as an affine function of the reference one (Engel, Koltun, Cremers,
+  /// "Direct Sparse Odometry", TPAMI 2018, Sec. 2.1, in its linear form). (1, 0) = none.
+  float gain = 1.f, offset = 0.f;
+  /// The brightness is estimated: the photometric term writes I1 to ResidualBuffer::i1.
+  bool brightness = false;
 };
 
 /// A residual term: evaluates reference points [begin, end) at T_cur_ref = (R, t) and writes
@@ -66,7 +77,8 @@ class ResidualTerm {
   }
 };
 
-/// The lecture's photometric residual r(x, xi) = I1(x) - I2(pi(T(xi) Z(x) K^-1 x)),
+/// The lecture's photometric residual r(x, xi) = I1(x) - I2(pi(T(xi) Z(x) K^-1 x)) (with the
+/// affine brightness of LevelContext, gain I1(x) + offset in place of I1(x)),
 /// with dr/dp = -grad I2(pi(p)) * d pi/d p (bilinearly interpolated central-difference
 /// gradients of the current image).
 class PhotometricResidual final : public ResidualTerm {
