@@ -314,3 +314,84 @@ TEST(GeometricTerm, ADuplicatedDepthImageIsIgnoredNotTrusted) {
   // The finest level ran photometric residuals only.
   EXPECT_EQ(geo.levels.back().depth_residuals, 0u);
 }
+
+// ------------------------------------------------------------------ affine brightness
+
+namespace {
+
+/// The pair of RenderedPair (320x240, 2 cm, 1.9 deg) with the current image made gain I + offset.
+struct ExposedPair : RenderedPair {
+  std::unique_ptr<RgbdFrame> exposed(double gain, double offset) const {
+    Image<float> I, Z;
+    scene.render(cam, T_cur_ref.inverse(), I, Z, 3);
+    for (int v = 0; v < I.height(); ++v)
+      for (int u = 0; u < I.width(); ++u) I(u, v) = static_cast<float>(gain * I(u, v) + offset);
+    return test::makeFrame(cam, I, Z);
+  }
+};
+
+}  // namespace
+
+TEST(Brightness, KnownGainAndOffsetAreRecoveredWithTheMotion) {
+  ExposedPair p;
+  p.render();
+  AlignOptions none, affine;
+  affine.brightness = Brightness::Affine;
+  const AlignResult base = align(*p.ref, *p.cur, none);
+  ASSERT_TRUE(base.ok);
+  EXPECT_EQ(base.brightness, BrightnessStatus::Off);
+  EXPECT_EQ(base.gain, 1.0);
+  EXPECT_EQ(base.offset, 0.0);
+  const Errors e0 = errorOf(base.T_cur_ref, p.T_cur_ref);
+  for (const auto& go : {std::make_pair(1.3, -0.05), std::make_pair(0.8, 0.1), std::make_pair(1.0, 0.0)}) {
+    SCOPED_TRACE("gain " + std::to_string(go.first) + ", offset " + std::to_string(go.second));
+    const auto cur = p.exposed(go.first, go.second);
+    for (Solver s : {Solver::GaussNewton, Solver::LevenbergMarquardt}) {
+      affine.solver = s;
+      const AlignResult res = align(*p.ref, *cur, affine);
+      ASSERT_TRUE(res.ok) << toString(res.status);
+      EXPECT_EQ(res.brightness, BrightnessStatus::Estimated);
+      // Within 1 % of the gain, and of the intensity range [0, 1] for the offset.
+      EXPECT_NEAR(res.gain, go.first, 0.01 * go.first) << toString(s);
+      EXPECT_NEAR(res.offset, go.second, 0.01) << toString(s);
+      // The motion as accurately as without the exposure change (and the model).
+      const Errors e = errorOf(res.T_cur_ref, p.T_cur_ref);
+      EXPECT_LT(e.trans_mm, std::max(1.5 * e0.trans_mm, 0.1)) << toString(s) << " base " << e0.trans_mm;
+      EXPECT_LT(e.rot_deg, std::max(1.5 * e0.rot_deg, 0.005)) << toString(s) << " base " << e0.rot_deg;
+    }
+  }
+  // Without the model the exposure change costs accuracy (so the comparison above means something).
+  const auto cur = p.exposed(1.3, -0.05);
+  const AlignResult plain = align(*p.ref, *cur, none);
+  EXPECT_GT(errorOf(plain.T_cur_ref, p.T_cur_ref).trans_mm, 2.0 * errorOf(align(*p.ref, *cur, affine).T_cur_ref,
+                                                                          p.T_cur_ref).trans_mm);
+}
+
+TEST(Brightness, AnImplausibleGainIsDroppedAndReported) {
+  ExposedPair p;
+  p.render();
+  const auto cur = p.exposed(3.0, 0.0);  // beyond brightness_max_gain = 2
+  AlignOptions opt;
+  opt.brightness = Brightness::Affine;
+  const AlignResult res = align(*p.ref, *cur, opt);
+  EXPECT_EQ(res.brightness, BrightnessStatus::OutOfRange);
+  EXPECT_EQ(res.gain, 1.0);
+  EXPECT_EQ(res.offset, 0.0);
+  // A wider plausible range estimates it.
+  opt.brightness_max_gain = 4.0;
+  const AlignResult wide = align(*p.ref, *cur, opt);
+  ASSERT_TRUE(wide.ok) << toString(wide.status);
+  EXPECT_EQ(wide.brightness, BrightnessStatus::Estimated);
+  EXPECT_NEAR(wide.gain, 3.0, 0.03);
+}
+
+TEST(Brightness, TheJointDepthTermDoesNotUseIt) {
+  ExposedPair p;
+  p.render();
+  AlignOptions opt;
+  opt.brightness = Brightness::Affine;
+  opt.joint_depth = true;
+  const AlignResult res = align(*p.ref, *p.cur, opt);
+  EXPECT_EQ(res.brightness, BrightnessStatus::Off);
+  EXPECT_EQ(res.gain, 1.0);
+}

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <functional>
 #include <stdexcept>
 #include <string>
@@ -44,6 +45,9 @@ TEST(AlignOptions, ValidationNamesTheOption) {
       {"min_residuals", [](AlignOptions& o) { o.min_residuals = 5; }},
       {"covariance_window", [](AlignOptions& o) { o.covariance_window = 9; }},
       {"depth_scale.nu", [](AlignOptions& o) { o.depth_scale.nu = 0; }},
+      {"brightness_max_gain", [](AlignOptions& o) { o.brightness_max_gain = 1.0; }},
+      {"brightness_max_gain", [](AlignOptions& o) { o.brightness_max_gain = std::nan(""); }},
+      {"brightness", [](AlignOptions& o) { o.brightness = static_cast<Brightness>(7); }},
   };
   for (const auto& c : cases) {
     const std::string msg = rejection(c.second);
@@ -57,4 +61,8 @@ TEST(AlignOptions, NamesRoundTrip) {
   EXPECT_THROW(parseSolver("newton"), std::invalid_argument);
   EXPECT_STREQ(toString(AlignStatus::Inconsistent), "inconsistent");
   EXPECT_STREQ(toString(AlignStatus::NonFiniteStep), "non_finite_step");
+  for (Brightness b : {Brightness::None, Brightness::Affine}) EXPECT_EQ(parseBrightness(toString(b)), b);
+  EXPECT_THROW(parseBrightness("linear"), std::invalid_argument);
+  EXPECT_STREQ(toString(BrightnessStatus::IllConditioned), "ill_conditioned");
+  EXPECT_STREQ(toString(BrightnessStatus::OutOfRange), "out_of_range");
 }

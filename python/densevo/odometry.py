@@ -112,6 +112,11 @@ class FrameResult:
             when not computed.
         inlier_ratio: the alignment's ``AlignResult.inlier_ratio``; NaN when not aligned.
         depth_agreement: :func:`depth_agreement` of the estimate; NaN when not computed.
+        gain, offset: the affine brightness of this frame against its reference as estimated
+            with the motion (``AlignResult.gain``/``offset``: ``I_cur ~ gain I_ref + offset``);
+            1 and 0 unless ``brightness`` is ``'estimated'``.
+        brightness: ``AlignResult.brightness`` (``'off'``, ``'estimated'``,
+            ``'ill_conditioned'``, ``'out_of_range'``); ``'off'`` when not aligned.
     """
 
     index: int
@@ -128,6 +133,9 @@ class FrameResult:
     entropy_ratio: float = float("nan")
     inlier_ratio: float = float("nan")
     depth_agreement: float = float("nan")
+    gain: float = 1.0
+    offset: float = 0.0
+    brightness: str = "off"
 
 
 def differential_entropy(covariance: np.ndarray) -> float:
@@ -376,6 +384,9 @@ class Odometry:
             keyframe=new_reference, ms=ms, reference_index=self._ref_index, entropy_ratio=ratio,
             inlier_ratio=inliers, depth_agreement=agreement,
         )
+        if result is not None:
+            out.gain, out.offset = float(result.gain), float(result.offset)
+            out.brightness = str(result.brightness)
         self._T_world_prev = self._T_world_last
         self._T_world_last = T_world_cur
         if new_reference:

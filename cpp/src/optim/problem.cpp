@@ -243,7 +243,11 @@ bool AlignmentProblem::matchBrightnessMoments() {
   if (!(v1 > 1e-8 && v2 > 1e-8)) return false;
   const double gain = std::sqrt(v2 / v1);
   const Eigen::Vector2d ab(gain, m2 - gain * m1);
-  if (!brightnessPlausible(ab)) return false;
+  if (!brightnessPlausible(ab)) {
+    // The images differ by more than a plausible exposure change: no brightness model.
+    dropBrightness(BrightnessStatus::OutOfRange);
+    return false;
+  }
   setBrightness(ab);
   return true;
 }

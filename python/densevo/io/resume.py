@@ -4,9 +4,11 @@ interrupted run can be continued.
 One CSV row per tracked frame, flushed as it is written::
 
     # densevo frames v1 {"sequence": ..., "camera": [...], "options": {...}}
-    index,timestamp,status,ok,iterations,ms,keyframe,reference,entropy_ratio,c00,...,c55,T00,...,T23
+    index,timestamp,status,ok,iterations,ms,keyframe,reference,entropy_ratio,gain,offset,brightness,c00,...,c55,T00,...,T23
 
-``c..`` are the 21 upper-triangle entries of the 6x6 covariance (row by row, ``[v; w]`` order),
+``gain``, ``offset`` and ``brightness`` are the affine brightness of the frame against its
+reference and its status (:class:`densevo.odometry.FrameResult`); files written before these
+columns existed are read with gain 1, offset 0 and brightness ``off``. ``c..`` are the 21 upper-triangle entries of the 6x6 covariance (row by row, ``[v; w]`` order),
 ``T..`` the first three rows of ``T_world_cam``. Floats are written with ``repr`` (the shortest
 text that reads back to the same double), so a resumed run restores poses and covariances
 exactly, which the TUM trajectory file (a rounded quaternion per pose) cannot. The first line
@@ -53,10 +55,11 @@ MAGIC = "# densevo frames v1 "
 _UPPER = [(i, j) for i in range(6) for j in range(i, 6)]
 COV_COLUMNS = [f"c{i}{j}" for i, j in _UPPER]
 POSE_COLUMNS = [f"T{i}{j}" for i in range(3) for j in range(4)]
-COLUMNS = [
-    "index", "timestamp", "status", "ok", "iterations", "ms", "keyframe", "reference",
-    "entropy_ratio", *COV_COLUMNS, *POSE_COLUMNS,
-]
+_HEAD = ["index", "timestamp", "status", "ok", "iterations", "ms", "keyframe", "reference", "entropy_ratio"]
+BRIGHTNESS_COLUMNS = ["gain", "offset", "brightness"]
+COLUMNS = [*_HEAD, *BRIGHTNESS_COLUMNS, *COV_COLUMNS, *POSE_COLUMNS]
+#: The columns before the brightness ones were added (still read).
+COLUMNS_WITHOUT_BRIGHTNESS = [*_HEAD, *COV_COLUMNS, *POSE_COLUMNS]
 
 
 def sidecar_path(trajectory_path: Path) -> Path:
@@ -71,6 +74,7 @@ def format_row(r: FrameResult) -> str:
         str(int(r.index)), repr(float(r.timestamp)), r.status, "1" if r.ok else "0",
         str(int(r.iterations)), f"{r.ms:.3f}", "1" if r.keyframe else "0",
         str(int(r.reference_index)), repr(float(r.entropy_ratio)),
+        repr(float(r.gain)), repr(float(r.offset)), r.brightness,
     ]
     values += [repr(float(cov[i, j])) for i, j in _UPPER]
     values += [repr(float(T[i, j])) for i in range(3) for j in range(4)]
@@ -110,9 +114,19 @@ class FramesWriter:
         self.close()
 
 
-def _parse_row(fields: List[str], where: str) -> FrameResult:
-    if len(fields) != len(COLUMNS):
-        raise InputError(f"{where}: expected {len(COLUMNS)} fields, got {len(fields)}")
+def _parse_row(fields: List[str], where: str, brightness_columns: bool = True) -> FrameResult:
+    columns = COLUMNS if brightness_columns else COLUMNS_WITHOUT_BRIGHTNESS
+    if len(fields) != len(columns):
+        raise InputError(f"{where}: expected {len(columns)} fields, got {len(fields)}")
+    gain, offset, brightness = 1.0, 0.0, "off"
+    if brightness_columns:
+        k = len(_HEAD)
+        try:
+            gain, offset = float(fields[k]), float(fields[k + 1])
+        except ValueError as exc:
+            raise InputError(f"{where}: malformed value ({exc})") from None
+        brightness = fields[k + 2]
+        fields = fields[:k] + fields[k + 3:]
     try:
         index = int(fields[0])
         timestamp = float(fields[1])
@@ -140,7 +154,7 @@ def _parse_row(fields: List[str], where: str) -> FrameResult:
     return FrameResult(
         index=index, timestamp=timestamp, T_world_cam=T, T_cur_ref=np.full((4, 4), np.nan),
         covariance=cov, status=status, ok=ok, iterations=iterations, keyframe=keyframe, ms=ms,
-        reference_index=reference, entropy_ratio=ratio,
+        reference_index=reference, entropy_ratio=ratio, gain=gain, offset=offset, brightness=brightness,
     )
 
 
@@ -168,12 +182,14 @@ def read_frames(path: Path) -> Tuple[Dict[str, Any], List[FrameResult]]:
         raise InputError(f"{p}:1: malformed settings (nested too deeply)") from None
     except ValueError as exc:  # e.g. an integer of more digits than Python converts
         raise InputError(f"{p}:1: malformed settings ({exc})") from None
-    if lines[1].split(",") != COLUMNS:
+    header = lines[1].split(",")
+    if header not in (COLUMNS, COLUMNS_WITHOUT_BRIGHTNESS):
         raise InputError(f"{p}:2: unexpected column names")
+    with_brightness = header == COLUMNS
     results = []
     for number, line in enumerate(lines[2:], start=3):
         if line.strip():
-            results.append(_parse_row(line.split(","), f"{p}:{number}"))
+            results.append(_parse_row(line.split(","), f"{p}:{number}", with_brightness))
     for a, b in zip(results, results[1:]):
         if b.index <= a.index:
             raise InputError(f"{p}: frame indices must increase ({a.index} then {b.index})")

@@ -143,7 +143,8 @@ class AlignmentProblem {
   /// deviations of I1 and of I2(w(x)) over the primary term's residuals of the last evaluate
   /// matched, gain = std(I2) / std(I1), offset = mean(I2) - gain mean(I1). (A least-squares
   /// estimate from misaligned images shrinks the gain towards 0 by their lack of correlation.)
-  /// Returns false, changing nothing, without residuals or contrast.
+  /// Returns false, changing nothing, without residuals or contrast; moments that match only
+  /// with an implausible gain or offset drop the brightness (OutOfRange) and return false.
   bool matchBrightnessMoments();
   /// Whether (gain, offset) lies in the plausible range (brightness_max_gain, |offset| < 1).
   bool brightnessPlausible(const Eigen::Vector2d& gain_offset) const;
