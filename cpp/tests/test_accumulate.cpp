@@ -76,6 +76,48 @@ TEST(Accumulate, NormalEquationsAreTheWeightedSums) {
   }
 }
 
+TEST(Accumulate, BrightnessBlockIsTheWeightedSumsOfIntensityAndOne) {
+  const float sigma = 0.04f;
+  const double tw = 0.7;
+  for (std::size_t n : {std::size_t{5}, std::size_t{16}, std::size_t{1024}, std::size_t{3001}}) {
+    Residuals res(n, 11 + static_cast<unsigned>(n));
+    std::vector<float> i1(n);
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> uniform(0.f, 1.f);
+    for (float& x : i1) x = uniform(rng);
+    for (const RobustWeight& w : weights()) {
+      SCOPED_TRACE(std::string(toString(w.type)) + " n=" + std::to_string(n));
+      NormalEquations ne, plain;
+      accumulateNormalEquations(res.r.data(), res.cols(), n, sigma, w, tw, ne, i1.data());
+      accumulateNormalEquations(res.r.data(), res.cols(), n, sigma, w, tw, plain);
+      ne.symmetrize();
+      plain.symmetrize();
+      EXPECT_EQ(ne.H, plain.H);  // the pose block is unchanged
+      EXPECT_EQ(ne.b, plain.b);
+      EXPECT_TRUE(plain.H_pa.isZero(0.0) && plain.H_aa.isZero(0.0) && plain.b_a.isZero(0.0));
+      Eigen::Matrix<double, 6, 2> Hpa = Eigen::Matrix<double, 6, 2>::Zero(), Habs = Hpa;
+      Eigen::Matrix2d Haa = Eigen::Matrix2d::Zero();
+      Eigen::Vector2d ba = Eigen::Vector2d::Zero(), babs = ba;
+      for (std::size_t i = 0; i < n; ++i) {
+        const double wi =
+            static_cast<double>(w.weight(res.r[i] / sigma)) * tw / (static_cast<double>(sigma) * sigma);
+        Eigen::Matrix<double, 6, 1> Ji;
+        for (int a = 0; a < 6; ++a) Ji(a) = res.j[a][i];
+        const Eigen::Vector2d K(i1[i], 1.0);
+        Hpa += wi * Ji * K.transpose();
+        Habs += (wi * Ji * K.transpose()).cwiseAbs();
+        Haa += wi * K * K.transpose();
+        ba += wi * res.r[i] * K;
+        babs += (wi * res.r[i] * K).cwiseAbs();
+      }
+      EXPECT_LE((ne.H_pa - Hpa).cwiseAbs().maxCoeff(), 1e-5 * std::max(1e-9, Habs.maxCoeff()));
+      EXPECT_LE((ne.H_aa - Haa).cwiseAbs().maxCoeff(), 1e-5 * std::max(1e-9, Haa.cwiseAbs().maxCoeff()));
+      EXPECT_LE((ne.b_a - ba).cwiseAbs().maxCoeff(), 1e-5 * std::max(1e-9, babs.maxCoeff()));
+      EXPECT_EQ(ne.H_aa(0, 1), ne.H_aa(1, 0));
+    }
+  }
+}
+
 TEST(Accumulate, ChunksAreReducedInAFixedOrderWhateverTheThreads) {
   const std::size_t n = 20000;
   Residuals res(n, 9);

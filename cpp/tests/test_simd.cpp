@@ -412,6 +412,100 @@ TEST(Kernels, NormalEquationsAreBitIdenticalOnBothKernelSets) {
   }
 }
 
+TEST(Kernels, BrightnessResidualsAgreeAndTheirNormalEquationsAreBitIdentical) {
+  SKIP_WITHOUT_AVX2();
+  EvaluatedLevel L;
+  LevelContext c = L.c;
+  c.brightness = true;
+  c.gain = 1.2f;
+  c.offset = -0.03f;
+  const SE3d T = kViewB.inverse() * kViewA * SE3d::exp((Vector6d() << 0.003, 0, -0.002, 0.001, 0, 0.002).finished());
+  const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t = T.translation().cast<float>();
+  const std::size_t n = c.ref->size();
+  auto evaluate = [&] {
+    ResidualBuffer buf;
+    buf.reserve(n, true);
+    std::vector<std::size_t> counts(L.chunks.count);
+    for (int k = 0; k < L.chunks.count; ++k)
+      counts[k] = PhotometricResidual().evaluate(c, R, t, L.chunks.begin[k], L.chunks.end[k], buf, L.chunks.begin[k]);
+    return std::make_pair(std::move(buf), counts);
+  };
+  const auto g = withKernels(KernelSet::kGeneric, evaluate);
+  const auto a = withKernels(KernelSet::kAvx2Fma, evaluate);
+  ASSERT_EQ(g.second, a.second);
+  ASSERT_EQ(g.second, L.counts_p);  // the same points as without the model
+  double max_r = 0, max_dr = 0;
+  for (int k = 0; k < L.chunks.count; ++k)
+    for (std::size_t i = L.chunks.begin[k]; i < L.chunks.begin[k] + g.second[k]; ++i) {
+      ASSERT_EQ(g.first.point[i], a.first.point[i]);
+      const float i1 = c.ref->intensity[g.first.point[i]];
+      ASSERT_EQ(g.first.i1[i], i1);
+      ASSERT_EQ(a.first.i1[i], i1);
+      // The compensated residual: the plain one plus (gain - 1) I1 + offset.
+      EXPECT_NEAR(g.first.r[i], L.photometric.r[i] + 0.2f * i1 - 0.03f, 2e-6f);
+      max_r = std::max(max_r, std::abs(static_cast<double>(g.first.r[i])));
+      max_dr = std::max(max_dr, std::abs(static_cast<double>(g.first.r[i]) - a.first.r[i]));
+    }
+  EXPECT_LT(max_dr, 1e-5 * max_r);
+  // The normal equations with the brightness block: both kernel sets give the same bits, and
+  // the block is the weighted sums of K = (I1, 1).
+  const RobustWeight weight = RobustWeight::withDefaultParam(WeightFunction::StudentT);
+  const float sigma = 0.05f;
+  auto run = [&] {
+    std::vector<NormalEquations> parts;
+    return accumulateChunks(g.first, L.chunks, g.second.data(), sigma, weight, 0.7, parts, true);
+  };
+  const NormalEquations ng = withKernels(KernelSet::kGeneric, run);
+  const NormalEquations na = withKernels(KernelSet::kAvx2Fma, run);
+  EXPECT_TRUE(bitIdentical(ng, na));
+  EXPECT_EQ(std::memcmp(ng.H_pa.data(), na.H_pa.data(), sizeof(double) * 12), 0);
+  EXPECT_EQ(std::memcmp(ng.H_aa.data(), na.H_aa.data(), sizeof(double) * 4), 0);
+  EXPECT_EQ(std::memcmp(ng.b_a.data(), na.b_a.data(), sizeof(double) * 2), 0);
+  std::vector<NormalEquations> parts;
+  const NormalEquations plain = accumulateChunks(g.first, L.chunks, g.second.data(), sigma, weight, 0.7, parts);
+  EXPECT_TRUE(bitIdentical(plain, ng));  // the 6x6 part does not change
+  Eigen::Matrix<double, 6, 2> Hpa = Eigen::Matrix<double, 6, 2>::Zero();
+  Eigen::Matrix2d Haa = Eigen::Matrix2d::Zero();
+  Eigen::Vector2d ba = Eigen::Vector2d::Zero();
+  const float inv = 1.f / sigma;
+  for (int k = 0; k < L.chunks.count; ++k)
+    for (std::size_t i = L.chunks.begin[k]; i < L.chunks.begin[k] + g.second[k]; ++i) {
+      Eigen::Matrix<double, 6, 1> J;
+      for (int d = 0; d < 6; ++d) J(d) = g.first.j[d][i];
+      const Eigen::Vector2d K(g.first.i1[i], 1.0);
+      const double w = 0.7 * weight.weight(g.first.r[i] * inv) * inv * inv;
+      Hpa += w * J * K.transpose();
+      Haa += w * K * K.transpose();
+      ba += w * g.first.r[i] * K;
+    }
+  EXPECT_LT((Hpa - na.H_pa).cwiseAbs().maxCoeff(), 1e-4 * Hpa.cwiseAbs().maxCoeff());
+  EXPECT_LT((Haa - na.H_aa).cwiseAbs().maxCoeff(), 1e-4 * Haa.cwiseAbs().maxCoeff());
+  EXPECT_LT((ba - na.b_a).cwiseAbs().maxCoeff(), 1e-4 * (std::abs(ba(0)) + std::abs(ba(1))) + 1e-9);
+}
+
+TEST(Kernels, AlignmentWithBrightnessAgreesWithin1e6) {
+  SKIP_WITHOUT_AVX2();
+  const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
+  const PinholeCamera cam = test::testCamera(320, 240);
+  AlignOptions opt;
+  opt.brightness = Brightness::Affine;
+  auto run = [&] {
+    const auto ref = rv.frame(cam), cur = cv.frame(cam);
+    return align(*ref, *cur, opt);
+  };
+  const AlignResult g = withKernels(KernelSet::kGeneric, run);
+  const AlignResult a = withKernels(KernelSet::kAvx2Fma, run);
+  ASSERT_TRUE(g.ok) << toString(g.status);
+  ASSERT_TRUE(a.ok) << toString(a.status);
+  ASSERT_EQ(g.brightness, BrightnessStatus::Estimated);
+  ASSERT_EQ(a.brightness, BrightnessStatus::Estimated);
+  EXPECT_LT((g.T_cur_ref.inverse() * a.T_cur_ref).log().norm(), 1e-6);
+  EXPECT_NEAR(g.gain, a.gain, 1e-6);
+  EXPECT_NEAR(g.offset, a.offset, 1e-6);
+  EXPECT_NEAR(g.gain, 1.0, 0.02);  // the two views have the same exposure
+}
+
 TEST(Kernels, StudentTScalePassIsBitIdenticalOnBothKernelSets) {
   SKIP_WITHOUT_AVX2();
   const EvaluatedLevel L;

@@ -191,7 +191,7 @@ def _check_int(name: str, value, lo: int) -> int:
 
 
 def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bool = False,
-                   brightness_change: bool = False, seed: int = 0, width: int = 640, height: int = 480,
+                   brightness_change: bool | str = False, seed: int = 0, width: int = 640, height: int = 480,
                    noise: bool = True, supersample: int = 2, overwrite: bool = False,
                    progress: Callable[[int, int], None] | None = None) -> dict:
     """Render a synthetic sequence into a TUM RGB-D style folder.
@@ -210,13 +210,19 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
     ``dynamic``: a textured box moves independently ~2.5 m in front of the
     camera, covering about 20 % of the image. ``brightness_change``: a global
     gain ramping 1.0 -> 1.3 and offset 0 -> -0.03 over the sequence, applied
-    before quantisation. Intrinsics are the ROS defaults scaled to
+    before quantisation (``True`` or ``"ramp"``); ``"flicker"``: an exposure that changes
+    from every frame to the next (auto-exposure steps, mains flicker), gain uniform in
+    [0.9, 1.1] and offset uniform in [-0.02, 0.02], independently per frame. Intrinsics are the ROS defaults scaled to
     ``width x height``. Returns a summary dict.
     """
     frames = _check_int("frames", frames, 1)
     seed = _check_int("seed", seed, 0)
     width = _check_int("width", width, 8)
     height = _check_int("height", height, 8)
+    if brightness_change not in (False, True, "ramp", "flicker"):
+        raise InputError(f"brightness_change must be a bool, 'ramp' or 'flicker', got {brightness_change!r}")
+    flicker = brightness_change == "flicker"
+    exposure_rng = np.random.default_rng([seed, 2025])  # apart from the noise: same noise as without
     if motion not in ("slow", "fast", "loop"):
         raise InputError(f"motion must be 'slow', 'fast' or 'loop', got {motion!r}")
     out = Path(out_dir)
@@ -256,7 +262,12 @@ def write_sequence(out_dir, frames: int = 300, motion: str = "slow", dynamic: bo
             r = render_layers(scene, camera, T, time=t, supersample=supersample)
             t_render += _time.perf_counter() - t0
             frac = k / (frames - 1) if frames > 1 else 0.0
-            gain, offset = (1.0 + 0.3 * frac, -0.03 * frac) if brightness_change else (1.0, 0.0)
+            if flicker:
+                gain, offset = 1.0 + 0.1 * exposure_rng.uniform(-1, 1), 0.02 * exposure_rng.uniform(-1, 1)
+            elif brightness_change:
+                gain, offset = 1.0 + 0.3 * frac, -0.03 * frac
+            else:
+                gain, offset = 1.0, 0.0
             sigma = INTENSITY_SIGMA if noise else 0.0
             rgb = add_intensity_noise(r.rgb, rng, sigma, gain=gain, offset=offset)
             depth = add_depth_noise(r.depth, rng, cos_incidence=r.cos_incidence) if noise else r.depth
