@@ -371,3 +371,16 @@ def test_render_rejects_bad_arguments(scene):
     with pytest.raises(InputError):
         to_gray(np.zeros((4, 4)))
     assert Camera.default(320, 240).as_tuple() == (262.5, 262.5, 159.5, 119.5, 320, 240)
+
+
+def test_write_sequence_flicker_changes_the_exposure_every_frame(tmp_path):
+    out = tmp_path / "flicker"
+    write_sequence(out, frames=4, motion="slow", brightness_change="flicker", width=64, height=48,
+                   seed=0, supersample=1)
+    _, rows = _read_list(out / "exposure.txt")
+    exposure = np.array(rows, float)
+    assert exposure.shape == (4, 3)
+    assert np.all(np.abs(exposure[:, 1] - 1.0) <= 0.1) and np.all(np.abs(exposure[:, 2]) <= 0.02)
+    assert len(set(exposure[:, 1])) == 4  # a new gain every frame
+    with pytest.raises(ValueError, match="brightness_change"):
+        write_sequence(tmp_path / "bad", frames=2, brightness_change="strobe", width=64, height=48)
