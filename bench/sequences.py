@@ -17,11 +17,10 @@ Camera handling, which the tables rely on:
 * ``fr1_rpy``: full TUM fr1/rpy (723 frames, fast hand-held rotation), raw images, handled as
   ``fr1_xyz``. It is not shipped: it is used when ``$DENSEVO_FR1_RPY`` names its folder or
   ``$DENSEVO_DATA/rgbd_dataset_freiburg1_rpy`` exists, and is then part of the default run.
-* synthetic: pinhole images rendered with the intrinsics of their ``camera.txt``. The variants
-  ``synth_lowcontrast`` and ``synth_exposure`` are ``synth_slow`` renders whose colour images are
-  changed afterwards (see :data:`VARIANTS`): the texture contrast scaled by 0.3 about mid-grey,
-  and a random gain and offset drawn for every frame (auto-exposure and flicker), recorded in
-  ``exposure.txt``.
+* synthetic: pinhole images rendered with the intrinsics of their ``camera.txt``; the variants
+  of ``synth_slow`` are rendered with smooth, edge-free textures (``texture="smooth"``), with
+  the albedo contrast of every surface times 0.3 (``contrast=0.3``), and with a new exposure
+  every frame (``brightness_change="flicker"``, listed in ``exposure.txt``).
 """
 
 from __future__ import annotations
@@ -60,12 +59,10 @@ SYNTHETIC: Dict[str, dict] = {
     "synth_fast": dict(motion="fast"),
     "synth_dynamic": dict(motion="slow", dynamic=True),
     "synth_brightness": dict(motion="slow", brightness_change=True),
-    "synth_lowcontrast": dict(motion="slow", variant="contrast_0.3"),
-    "synth_exposure": dict(motion="slow", variant="exposure"),
+    "synth_smooth": dict(motion="slow", texture="smooth"),
+    "synth_lowcontrast": dict(motion="slow", contrast=0.3),
+    "synth_exposure": dict(motion="slow", brightness_change="flicker"),
 }
-
-#: Changes applied to the colour PNGs of a finished render (``variant`` of :data:`SYNTHETIC`).
-VARIANTS = ("contrast_0.3", "exposure")
 
 #: Human-readable descriptions, used as section titles of the report.
 DESCRIPTIONS: Dict[str, str] = {
@@ -75,8 +72,10 @@ DESCRIPTIONS: Dict[str, str] = {
     "synth_fast": "Synthetic room, fast motion (1 m/s, 40 deg/s)",
     "synth_dynamic": "Synthetic room, slow motion, independently moving box (~20 % of the image)",
     "synth_brightness": "Synthetic room, slow motion, global gain 1.0 -> 1.3 and offset 0 -> -0.03",
-    "synth_lowcontrast": "Synthetic room, slow motion, texture contrast x0.3 about mid-grey",
-    "synth_exposure": "Synthetic room, slow motion, per-frame gain 0.75-1.33 and offset +-0.05",
+    "synth_smooth": "Synthetic room, slow motion, smooth edge-free textures (weak gradients)",
+    "synth_lowcontrast": "Synthetic room, slow motion, texture contrast x0.3",
+    "synth_exposure": "Synthetic room, slow motion, a new exposure every frame (gain 0.9-1.1, "
+                      "offset +-0.02)",
     "fr1_rpy": "TUM fr1/rpy, all frames, raw images (real Kinect, fast rotation, lens distortion)",
 }
 
@@ -155,50 +154,13 @@ def _render_synthetic(folder: str, params: dict) -> float:
     staging = target.with_name(target.name + ".partial")
     if staging.exists():
         shutil.rmtree(staging)
-    kwargs = {k: v for k, v in params.items() if k not in ("frames", "variant")}
+    kwargs = {k: v for k, v in params.items() if k != "frames"}
     synth.write_sequence(staging, frames=params["frames"], **kwargs)
-    if params.get("variant"):
-        apply_variant(staging, params["variant"], seed=int(params.get("seed", 0)))
     (staging / _MARKER).write_text(json.dumps({"params": params}, indent=1))
     if target.exists():
         shutil.rmtree(target)
     os.replace(staging, target)
     return time.perf_counter() - t0
-
-
-def apply_variant(folder: Path, variant: str, seed: int = 0) -> None:
-    """Rewrite the colour PNGs of the TUM folder ``folder`` in place (8-bit, values rounded
-    and clipped to 0..255):
-
-    - ``contrast_0.3``: ``128 + 0.3 (I - 128)``, the texture contrast scaled by 0.3;
-    - ``exposure``: ``g I + 255 o`` with a gain ``g = exp(u)``, ``u`` uniform in
-      ``[ln 0.75, ln 4/3]``, and an offset ``o`` uniform in ``[-0.05, 0.05]`` drawn anew for every
-      frame (``numpy.random.default_rng(seed)``), written to ``exposure.txt`` as
-      ``timestamp gain offset``. The first frame keeps ``g = 1, o = 0``.
-    """
-    from PIL import Image
-
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; choose from {list(VARIANTS)}")
-    folder = Path(folder)
-    entries = [line.split() for line in (folder / "rgb.txt").read_text().splitlines()
-               if line.strip() and not line.startswith("#")]
-    rng = np.random.default_rng(seed)
-    exposure = []
-    for k, (stamp, name) in enumerate(entries):
-        path = folder / name
-        img = np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)
-        if variant == "contrast_0.3":
-            out = 128.0 + 0.3 * (img - 128.0)
-        else:
-            gain = 1.0 if k == 0 else float(np.exp(rng.uniform(np.log(0.75), np.log(4.0 / 3.0))))
-            offset = 0.0 if k == 0 else float(rng.uniform(-0.05, 0.05))
-            exposure.append(f"{stamp} {gain:.6f} {offset:.6f}")
-            out = gain * img + 255.0 * offset
-        Image.fromarray(np.clip(np.rint(out), 0, 255).astype(np.uint8)).save(path)
-    if exposure:
-        (folder / "exposure.txt").write_text(
-            "# timestamp gain offset (I' = gain * I + 255 * offset)\n" + "\n".join(exposure) + "\n")
 
 
 def _undistort_fr1(source: Path, target: Path, params: dict) -> None:
