@@ -27,7 +27,22 @@ from .io.tum import TumSequence
 from .odometry import FrameResult, Odometry
 from .options import OdometryOptions
 
-__all__ = ["FrameSkippedWarning", "SequenceRun", "record_sequence", "run_sequence"]
+__all__ = ["DEFAULT_PREFETCH", "FrameSkippedWarning", "SequenceRun", "check_prefetch",
+           "record_sequence", "run_sequence"]
+
+#: Frames read ahead by default. Reading ahead overlaps decoding the PNGs with the alignment
+#: (which releases the GIL), so a run with one alignment thread keeps about 1.4 cores busy; with
+#: 0 the frames are read in the calling thread and the run uses exactly the threads of its
+#: alignment (what ``densevo batch`` does for a job that asks Ray for that many CPUs).
+#: The results are the same for every value.
+DEFAULT_PREFETCH = 2
+
+
+def check_prefetch(prefetch: object) -> int:
+    """``prefetch`` as an int, or :class:`InputError` unless it is an integer >= 0."""
+    if isinstance(prefetch, bool) or not isinstance(prefetch, (int, np.integer)) or prefetch < 0:
+        raise InputError(f"prefetch must be an integer >= 0, got {prefetch!r}")
+    return int(prefetch)
 
 
 class FrameSkippedWarning(UserWarning):
@@ -102,7 +117,7 @@ def run_sequence(
     options: Optional[OdometryOptions] = None,
     max_frames: Optional[int] = None,
     on_frame: Optional[Callable[[FrameResult], Any]] = None,
-    prefetch: int = 2,
+    prefetch: int = DEFAULT_PREFETCH,
     *,
     camera: Union[PinholeCamera, CameraSpec, None] = None,
     resume: Optional[Sequence[FrameResult]] = None,
@@ -118,7 +133,8 @@ def run_sequence(
         max_frames: only the first ``max_frames`` frames of the sequence.
         on_frame: called with each new :class:`FrameResult`, in order, from the calling thread.
         prefetch: frames read and built ahead in a background thread (0: read in the calling
-            thread). Decoding PNGs overlaps with the alignment, which releases the GIL.
+            thread, so the run uses no thread besides the alignment's). Decoding PNGs then
+            overlaps with the alignment, which releases the GIL; see :data:`DEFAULT_PREFETCH`.
         camera: intrinsics (default: ``sequence.camera``, the preset of the folder name).
         resume: results of an earlier run (same sequence, options and camera) to continue from:
             the odometry is restored (:meth:`Odometry.restore`) and tracking goes on after the
@@ -131,8 +147,7 @@ def run_sequence(
             (``interrupted``), e.g. on a signal.
         initial_pose: ``T_world_cam`` of the first frame (default identity).
     """
-    if prefetch < 0 or int(prefetch) != prefetch:
-        raise InputError(f"prefetch must be an integer >= 0, got {prefetch!r}")
+    prefetch = check_prefetch(prefetch)
     if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
         raise InputError(f"max_frames must be a positive integer, got {max_frames!r}")
     total = len(sequence) if max_frames is None else min(len(sequence), int(max_frames))
@@ -171,7 +186,7 @@ def run_sequence(
             warnings.warn(f"skipping frame {index}: {message}", FrameSkippedWarning, stacklevel=3)
 
     t0 = time.perf_counter()
-    frames = _prefetched(sequence, odometry, indices, int(prefetch))
+    frames = _prefetched(sequence, odometry, indices, prefetch)
     try:
         for index, frame, error in frames:
             if should_stop is not None and should_stop():
@@ -249,6 +264,7 @@ def record_sequence(
     on_frame: Optional[Callable[[FrameResult], Any]] = None,
     on_skip: Optional[Callable[[int, str], Any]] = None,
     should_stop: Optional[Callable[[], bool]] = None,
+    prefetch: int = DEFAULT_PREFETCH,
 ) -> SequenceRun:
     """:func:`run_sequence` that writes the trajectory (TUM format) and the per-frame resume
     file (:func:`densevo.io.sidecar_path` beside it) as it goes; each line is flushed, so an
@@ -257,6 +273,7 @@ def record_sequence(
     ``settings`` (:func:`densevo.io.run_settings`) are recorded in the resume file; ``history``
     (from :func:`densevo.io.load_resume_state`) is the part of an earlier run to continue: both
     files are rewritten with it first. ``on_frame`` is called after each frame is written.
+    ``prefetch`` is :func:`run_sequence`'s (it does not change the results).
     """
     from .io.resume import open_outputs, sidecar_path
 
@@ -275,4 +292,5 @@ def record_sequence(
         return run_sequence(
             sequence, options, max_frames=max_frames, on_frame=write, camera=camera,
             resume=history or None, on_skip=on_skip, should_stop=should_stop,
+            prefetch=prefetch,
         )

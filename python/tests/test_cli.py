@@ -147,6 +147,21 @@ def test_run_config_and_overrides(seq_dir, tmp_path, capsys):
     assert json.loads(out)["use_prior"] is True
 
 
+def test_run_prefetch_changes_nothing_but_the_threads(seq_dir, tmp_path, capsys, full_run):
+    """--prefetch 0 decodes in the tracking thread (no second thread); the trajectory and the
+    frames file (but for the timings) are those of the default read-ahead."""
+    traj = tmp_path / "p0.txt"
+    code, _, err = cli(capsys, "run", seq_dir, "-o", traj, "--prefetch", 0)
+    assert code == 0, err
+    assert traj.read_bytes() == full_run.read_bytes()
+    untimed = [{k: v for k, v in r.items() if k != "ms"}
+               for r in frames_rows(Path(str(traj) + ".frames.csv"))[1]]
+    assert untimed == [{k: v for k, v in r.items() if k != "ms"}
+                       for r in frames_rows(Path(str(full_run) + ".frames.csv"))[1]]
+    code, _, err = cli(capsys, "run", seq_dir, "--prefetch", -1)
+    assert code == 2 and "expected an integer >= 0" in err
+
+
 def test_run_camera_sources(seq_dir, tmp_path, capsys, full_run):
     folder = copy_seq(seq_dir, tmp_path / "plain")
     (folder / "camera.txt").unlink()

@@ -25,8 +25,9 @@ from ..io.config import read_config
 from ..io.resume import load_resume_state, run_settings, sidecar_path  # noqa: F401
 from ..odometry import FrameResult
 from ..options import OdometryOptions, build_options
-from ..runner import record_sequence
-from .argtypes import positive_float as _positive_float, positive_int as _positive_int
+from ..runner import DEFAULT_PREFETCH, record_sequence
+from .argtypes import (non_negative_int as _non_negative_int, positive_float as _positive_float,
+                       positive_int as _positive_int)
 from . import fuse_cmd, inputs, report, results, viewer_cmd
 from .progress import Progress
 
@@ -102,11 +103,14 @@ def track_and_report(
     label: str = "tracking",
     title: Optional[str] = None,
     after_frame: Optional[Callable[[FrameResult], None]] = None,
+    prefetch: int = DEFAULT_PREFETCH,
 ) -> RunOutcome:
     """Track ``sequence`` into ``traj_path`` (and its frames sidecar), evaluate against the
     ground truth when there is one, write plots, print a report on stdout unless ``quiet``.
     Returns the exit status (0, or 128 + signal when interrupted) and the summary dict.
-    ``after_frame`` is called with every new result after it is written (e.g. a viewer)."""
+    ``after_frame`` is called with every new result after it is written (e.g. a viewer).
+    ``prefetch``: frames decoded ahead in a second thread (:data:`densevo.runner.DEFAULT_PREFETCH`;
+    0 decodes in this thread; the results are the same)."""
     frames_path = sidecar_path(traj_path)
     settings = run_settings(sequence, camera, options)
     history: List[FrameResult] = []
@@ -143,7 +147,7 @@ def track_and_report(
                 run = record_sequence(
                     sequence, options, traj_path, camera=camera, settings=settings,
                     history=history, max_frames=max_frames, on_frame=on_frame, on_skip=on_skip,
-                    should_stop=stop,
+                    should_stop=stop, prefetch=prefetch,
                 )
             except KeyboardInterrupt:
                 interrupted_by_keyboard = True
@@ -264,6 +268,10 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
                    help="print one JSON object with the results on stdout")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="threads of each alignment")
+    p.add_argument("--prefetch", type=_non_negative_int, default=DEFAULT_PREFETCH, metavar="N",
+                   help="frames decoded ahead in a second thread while the current one is "
+                        f"aligned (default {DEFAULT_PREFETCH}; 0: decode in the tracking thread, "
+                        "so the run uses only the --threads of its alignment; same results)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its trajectory and frames file")
     inputs.add_arguments(p)
@@ -330,6 +338,7 @@ def run_command(args: argparse.Namespace) -> int:
                 sequence, camera, camera_source, options, traj_path, max_frames=args.max_frames,
                 resume=args.resume, plot=plot, quiet=args.json,
                 after_frame=None if viewer is None else viewer.log_result,
+                prefetch=args.prefetch,
             )
         finally:
             problem = viewer.close() if viewer is not None else None
