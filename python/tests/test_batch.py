@@ -12,6 +12,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from densevo.batch import job as batch_job
@@ -73,7 +74,7 @@ def test_plan_expands_patterns_and_grid_with_readable_names(sequences, tmp_path)
     plan = read_plan(plan_file)
     jobs = plan.jobs()
     assert plan.warnings == ["sequence pattern " + repr(f"{sequences}/none_*")
-                             + " matched no folder"]
+                             + " matched no folder or recording"]
     # Two matches of the pattern (sorted) and the missing folder, kept: its job will fail.
     assert [j.sequence_name for j in jobs[::4]] == ["seq_a", "seq_b", "missing"]
     assert jobs[8].sequence == str(tmp_path / "missing")
@@ -120,6 +121,37 @@ def test_no_grid_is_one_base_configuration(sequences):
     plan = Plan(sequences=[str(sequences / "seq_a")])
     (job,) = plan.jobs()
     assert job.config_name == "base" and job.config == {} and job.threads == 1
+    # By default a job decodes in its own thread: it asks Ray for exactly its threads.
+    assert job.prefetch == 0 and job.cpus == 1
+
+
+def test_plan_input_flags_and_prefetch(sequences, tmp_path):
+    plan_file = tmp_path / "plan.toml"
+    (tmp_path / "rec.bag").write_bytes(b"")
+    (tmp_path / "notes.txt").write_text("")
+    plan_file.write_text(
+        f'sequences = ["{sequences}/seq_a", "{tmp_path}/*"]\nthreads = 2\nprefetch = 2\n'
+        'dataloader = "ros"\nrgb_topic = "/rgb"\ndepth_topic = "/depth"\n'
+        'camera_info_topic = "/info"\n'
+    )
+    jobs = read_plan(plan_file).jobs()
+    # A pattern matches folders and recordings (the .bag), not other files.
+    assert [Path(j.sequence).name for j in jobs] == ["seq_a", "rec.bag"]
+    job = jobs[0]
+    assert (job.threads, job.prefetch, job.cpus) == (2, 2, 3)
+    flags = {"dataloader": "ros", "rgb_topic": "/rgb", "depth_topic": "/depth",
+             "camera_info_topic": "/info"}
+    assert job.input_flags() == flags
+    # The input flags change the results, so a finished job must have had the same ones; the
+    # prefetch does not.
+    assert {k: job.key()[k] for k in flags} == flags and "prefetch" not in job.key()
+    plain = Plan(sequences=[str(sequences / "seq_a")], prefetch=0).jobs()[0]
+    assert plain.key() == Plan(sequences=[str(sequences / "seq_a")], prefetch=3).jobs()[0].key()
+    for text, match in (('prefetch = -1', "prefetch: expected an integer >= 0"),
+                        ('dataloader = "png"', "dataloader 'png': expected one of tum")):
+        plan_file.write_text(f'sequences = ["a"]\n{text}\n')
+        with pytest.raises(ValueError, match=match):
+            read_plan(plan_file)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -170,6 +202,51 @@ def test_job_equals_densevo_run_and_is_skipped_when_finished(sequences, tmp_path
         sequences / "seq_a", tmp_path / "serial5.txt", {"weight": "huber"}, "--max-frames", 5)
 
 
+def to_frames_folder(seq: Path, out: Path) -> Path:
+    """The frames of a TUM folder as 7-Scenes ships them (``frame-XXXXXX.color.png``, depth in
+    millimetres, ``camera-intrinsics.txt``), read by the ``frames`` loader."""
+    from PIL import Image
+
+    from densevo.io import load_sequence
+
+    tum = load_sequence(seq)
+    out.mkdir()
+    for k in range(len(tum)):
+        shutil.copy(tum.rgb_paths[k], out / f"frame-{k:06d}.color.png")
+        depth = tum.read_frame(k)[1]
+        mm = np.round(depth.astype(np.float64) / 5.0).astype(np.uint16)  # 1/5000 m -> mm
+        Image.fromarray(mm).save(out / f"frame-{k:06d}.depth.png")
+    fx, fy, cx, cy = np.loadtxt(seq / "camera.txt")[:4]
+    np.savetxt(out / "camera-intrinsics.txt", [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    return out
+
+
+def test_job_reads_its_input_with_the_loaders_of_densevo_run(sequences, tmp_path, capsys):
+    """A 7-Scenes frames folder: the job picks the loader, camera and depth scale (1000/m) as
+    densevo run does, and its trajectory is the run's, byte for byte; so is a job with
+    --dataloader set and one that decodes ahead (prefetch)."""
+    frames = to_frames_folder(sequences / "seq_a", tmp_path / "frames_a")
+    expected = serial_run(frames, tmp_path / "serial.txt", {"weight": "huber"})
+    for i, (dataloader, prefetch) in enumerate(((None, 0), ("frames", 2))):
+        plan = Plan(sequences=[str(frames)], output=tmp_path / f"out{i}",
+                    grid=[("weight", ["huber"])], dataloader=dataloader, prefetch=prefetch)
+        (spec,) = plan.jobs()
+        result = batch_job.JobResult(**batch_job.run_job(spec))
+        assert result.status == "ok", result.error
+        folder = Path(spec.folder)
+        assert (folder / "trajectory.txt").read_bytes() == expected
+        job = json.loads((folder / "job.json").read_text())
+        assert job["dataloader"] == "frames" and result.metrics["dataloader"] == "frames"
+        assert json.loads((folder / "options.json").read_text())["depth_scale"] == 1000
+    # The loader flag is the run's: forcing the TUM loader on a frames folder fails as
+    # densevo run does (no rgb.txt), as a failed job with one line.
+    plan = Plan(sequences=[str(frames)], output=tmp_path / "out_tum", dataloader="tum")
+    result = batch_job.JobResult(**batch_job.run_job(plan.jobs()[0]))
+    assert result.status == "failed" and "\n" not in result.error
+    assert main(["run", str(frames), "--dataloader", "tum", "-o", str(tmp_path / "x.txt")]) == 1
+    assert f"densevo: error: {result.error}\n" in capsys.readouterr().err
+
+
 def test_interrupted_job_is_resumed_exactly(sequences, tmp_path):
     plan = Plan(sequences=[str(sequences / "seq_b")], output=tmp_path / "out")
     (spec,) = plan.jobs()
@@ -212,7 +289,7 @@ def test_bad_input_is_a_failed_result_with_one_line(sequences, tmp_path):
         assert r.status == "failed" and "\n" not in r.error and r.error
         assert not (Path(r.folder) / "done.json").exists()
     assert png.name in corrupt.error
-    assert "dataset folder not found" in missing.error
+    assert "input not found" in missing.error  # the message of densevo run
     assert "densevo: error:" in (Path(corrupt.folder) / "job.log").read_text()
 
 

@@ -1,11 +1,17 @@
 """One batch job: the ``densevo run`` code path applied to one :class:`JobSpec`.
 
 This module is the only place where the batch touches the run machinery: it builds the options
-as ``densevo run --config`` does (:func:`densevo.options.build_options`), resolves the camera
-as ``run`` does and calls the same :func:`densevo.cli.run.track_and_report` (which calls
-:func:`densevo.odometry.run_sequence`), so a job's trajectory is byte for byte the one of
-``densevo run SEQUENCE --config <folder>/options.json`` (with ``--camera`` and
-``--max-frames`` as in ``job.json``).
+as ``densevo run --config`` does (:func:`densevo.options.build_options`), opens the input with
+the same dataloaders and resolves camera and depth scale as ``run`` does
+(:func:`densevo.cli.inputs.open_input`: TUM, ICL-NUIM, 7-Scenes folders, ROS bags, RealSense
+recordings) and calls the same :func:`densevo.cli.run.track_and_report` (which calls
+:func:`densevo.runner.run_sequence`), so a job's trajectory is byte for byte the one of
+``densevo run SEQUENCE --config <folder>/options.json`` (with ``--camera``, ``--max-frames``,
+``--dataloader`` and the topic flags as in ``job.json``).
+
+A job decodes its frames in its own thread unless its spec sets ``prefetch`` (then its task
+asks Ray for one CPU more, :attr:`JobSpec.cpus`): a job uses the CPUs it declares. Reading
+ahead does not change the results.
 
 Folder of a job::
 
@@ -26,6 +32,7 @@ settings (the plan changed) starts over. A job never raises: every failure is a
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
@@ -36,8 +43,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional
 
-from .. import io as dio
-from ..cli.run import track_and_report
+from ..cli import inputs
+from ..cli.run import _image_size as image_size, track_and_report
 from ..errors import DensevoError, InputError
 from ..io.camera_file import camera_list, resolve_camera
 from ..io.resume import sidecar_path
@@ -138,22 +145,44 @@ def _rows(frames_path: Path) -> int:
         return 0
 
 
+def _input_args(spec: JobSpec) -> argparse.Namespace:
+    """The input flags of the ``densevo run`` command line a job stands for (the depth scale of
+    a plan is in the job's configuration, as in a ``--config`` file)."""
+    return argparse.Namespace(
+        sequence=Path(spec.sequence), dataloader=spec.dataloader, camera=spec.camera,
+        rgb_topic=spec.rgb_topic, depth_topic=spec.depth_topic,
+        camera_info_topic=spec.camera_info_topic, depth_scale=None,
+    )
+
+
 def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
     options = build_options(spec.config, source=f"configuration {spec.config_name}")
-    sequence = dio.load_sequence(spec.sequence)
-    rgb = dio.read_rgb(sequence.rgb_paths[0])
-    camera, camera_source, warning = resolve_camera(
-        sequence, spec.camera, (rgb.shape[1], rgb.shape[0])
+    # The input is opened as densevo run opens it: the same loaders, camera and depth scale.
+    opened = inputs.open_input(
+        _input_args(spec), options,
+        depth_scale_given=inputs.config_sets_depth_scale(spec.config),
+        tum_camera=resolve_camera, image_size=image_size,
     )
-    if warning:
+    try:
+        return _track_opened(spec, folder, may_resume, opened, options)
+    finally:
+        inputs.close_input(opened)
+
+
+def _track_opened(spec: JobSpec, folder: Path, may_resume: bool, opened: inputs.OpenedInput,
+                  options: Any) -> JobResult:
+    sequence, camera, camera_source = opened.sequence, opened.camera, opened.camera_source
+    for warning in opened.warnings:
         print(f"densevo: warning: {warning}", file=sys.stderr)
     traj_path = folder / TRAJECTORY
     frames_path = sidecar_path(traj_path)
     _write_json_atomic(folder / OPTIONS, _config_for_run(options.to_dict()))
     _write_json_atomic(folder / JOB, {
-        "sequence": spec.sequence, "configuration": spec.config_name, "config": spec.config,
+        "sequence": spec.sequence, "dataloader": opened.loader,
+        "configuration": spec.config_name, "config": spec.config,
         "camera": camera_list(camera), "camera_source": camera_source,
         "camera_argument": spec.camera, "max_frames": spec.max_frames,
+        "input_flags": spec.input_flags(), "prefetch": spec.prefetch,
     })
 
     resume = may_resume and frames_path.is_file()
@@ -166,7 +195,7 @@ def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
         try:
             outcome = track_and_report(
                 sequence, camera, camera_source, options, traj_path,
-                max_frames=spec.max_frames, resume=True, quiet=True,
+                max_frames=spec.max_frames, resume=True, quiet=True, prefetch=spec.prefetch,
             )
         except InputError as exc:
             if not str(exc).startswith("cannot resume"):
@@ -176,12 +205,13 @@ def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
     if outcome is None:
         outcome = track_and_report(
             sequence, camera, camera_source, options, traj_path,
-            max_frames=spec.max_frames, resume=False, quiet=True,
+            max_frames=spec.max_frames, resume=False, quiet=True, prefetch=spec.prefetch,
         )
     if outcome.status != 0:
         return _result(spec, "interrupted",
                        error=f"interrupted after {outcome.summary.get('frames', 0)} frames")
     metrics = dict(outcome.summary)
+    metrics["dataloader"] = opened.loader
     _write_json_atomic(folder / METRICS, metrics)
     _write_json_atomic(folder / DONE, {"key": spec.key(), "metrics": metrics,
                                        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

@@ -11,6 +11,12 @@ A plan is a TOML (or JSON) file::
     max_frames = 300                # optional; like densevo run --max-frames
     camera = "fr1"                  # optional; like densevo run --camera
     num_cpus = 2                    # optional; CPUs of the local Ray (default: all)
+    dataloader = "tum"              # optional; like densevo run --dataloader (default: chosen
+                                    # from each input, as densevo run does)
+    rgb_topic = "/camera/rgb/image_color"   # optional, ROS bags; also depth_topic and
+                                    # camera_info_topic, like the densevo run flags
+    prefetch = 0                    # optional; frames decoded ahead in a second thread, like
+                                    # densevo run --prefetch (default 0; > 0 asks for one CPU more)
 
     [config]                        # the base configuration, as a densevo run --config file
     use_prior = true                # (or: config = "base.toml")
@@ -46,8 +52,11 @@ __all__ = ["JobSpec", "Plan", "format_value", "parse_grid_arg", "read_plan"]
 _SECTIONS = ("align", "odometry")
 _PLAN_KEYS = (
     "sequences", "output", "address", "mode", "threads", "max_frames", "camera", "depth_scale",
-    "num_cpus", "config", "grid",
+    "num_cpus", "config", "grid", "dataloader", "rgb_topic", "depth_topic", "camera_info_topic",
+    "prefetch",
 )
+#: The input flags of densevo run that a plan may set for all its sequences.
+INPUT_FLAGS = ("dataloader", "rgb_topic", "depth_topic", "camera_info_topic")
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=,+@-]")
 
@@ -69,21 +78,39 @@ class JobSpec:
     folder: str
     camera: Optional[str] = None
     max_frames: Optional[int] = None
+    dataloader: Optional[str] = None
+    rgb_topic: Optional[str] = None
+    depth_topic: Optional[str] = None
+    camera_info_topic: Optional[str] = None
+    prefetch: int = 0
 
     @property
     def threads(self) -> int:
-        """Threads of the job's alignments: the CPUs its task asks for."""
+        """Threads of the job's alignments."""
         align = self.config.get("align")
         value = align.get("threads") if isinstance(align, Mapping) else None
         value = self.config.get("threads", value)
         return int(value) if isinstance(value, int) and not isinstance(value, bool) else 1
 
+    @property
+    def cpus(self) -> int:
+        """The CPUs the job's task asks Ray for: its alignment threads, and one more when it
+        decodes frames ahead in a second thread (``prefetch`` > 0). Without prefetch a job
+        decodes in its own thread and keeps exactly :attr:`threads` cores busy."""
+        return self.threads + (1 if self.prefetch > 0 else 0)
+
+    def input_flags(self) -> Dict[str, str]:
+        """The dataloader flags that are set (``densevo run --dataloader`` etc.)."""
+        return {name: getattr(self, name) for name in INPUT_FLAGS
+                if getattr(self, name) is not None}
+
     def key(self) -> Dict[str, Any]:
-        """What a finished job must have been run with to be skipped (JSON-ready)."""
-        return json.loads(json.dumps({
-            "sequence": self.sequence, "config": self.config, "camera": self.camera,
-            "max_frames": self.max_frames,
-        }, sort_keys=True))
+        """What a finished job must have been run with to be skipped (JSON-ready). The
+        prefetch is not part of it: it does not change the results."""
+        key = {"sequence": self.sequence, "config": self.config, "camera": self.camera,
+               "max_frames": self.max_frames}
+        key.update(self.input_flags())
+        return json.loads(json.dumps(key, sort_keys=True))
 
 
 def format_value(value: Any) -> str:
@@ -186,6 +213,11 @@ class Plan:
     max_frames: Optional[int] = None
     camera: Optional[str] = None
     num_cpus: Optional[int] = None
+    dataloader: Optional[str] = None
+    rgb_topic: Optional[str] = None
+    depth_topic: Optional[str] = None
+    camera_info_topic: Optional[str] = None
+    prefetch: int = 0
     root: Path = Path(".")
     warnings: List[str] = field(default_factory=list)
 
@@ -194,17 +226,19 @@ class Plan:
         return p if p.is_absolute() else self.root / p
 
     def sequence_paths(self) -> List[Path]:
-        """The sequence folders, in plan order, patterns expanded (sorted), duplicates dropped.
-        A pattern that matches no folder adds a note to :attr:`warnings`."""
+        """The inputs, in plan order, patterns expanded (sorted), duplicates dropped. A pattern
+        matches folders and the recordings ``densevo run`` reads (``.bag``, ``.db3``,
+        ``.mcap``); one that matches none adds a note to :attr:`warnings`."""
         out: List[Path] = []
         seen = set()
         self.warnings = []
         for text in self.sequences:
             path = self._path(text)
             if _GLOB_CHARS.search(text):
-                matches = [Path(m) for m in sorted(glob.glob(str(path))) if Path(m).is_dir()]
+                matches = [Path(m) for m in sorted(glob.glob(str(path))) if _is_input(Path(m))]
                 if not matches:
-                    self.warnings.append(f"sequence pattern {text!r} matched no folder")
+                    self.warnings.append(f"sequence pattern {text!r} matched no folder "
+                                         "or recording")
             else:
                 # Kept even when missing: the job then fails with the loader's message.
                 matches = [path]
@@ -256,8 +290,18 @@ class Plan:
                     sequence=str(path), sequence_name=seq_name, config_name=cfg_name,
                     config=config, folder=str(output / _safe_name(seq_name) / folder),
                     camera=self.camera, max_frames=self.max_frames,
+                    dataloader=self.dataloader, rgb_topic=self.rgb_topic,
+                    depth_topic=self.depth_topic, camera_info_topic=self.camera_info_topic,
+                    prefetch=self.prefetch,
                 ))
         return jobs
+
+
+def _is_input(path: Path) -> bool:
+    """A folder, or a file that a dataloader reads (a ROS or RealSense recording)."""
+    from ..io.loaders.rosbag import looks_like_rosbag
+
+    return path.is_dir() or looks_like_rosbag(path)
 
 
 def _sequence_names(paths: Sequence[Path]) -> List[str]:
@@ -308,7 +352,7 @@ def read_plan(path: Any) -> Plan:
         plan.grid = _flatten_grid(grid)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
-    for key in ("output", "address", "mode", "camera"):
+    for key in ("output", "address", "mode", "camera") + INPUT_FLAGS:
         if key in data:
             if not isinstance(data[key], str):
                 raise InputError(f"{where}: {key!r} must be a string, got {data[key]!r}")
@@ -316,6 +360,17 @@ def read_plan(path: Any) -> Plan:
     for key in ("threads", "max_frames", "num_cpus"):
         if key in data:
             setattr(plan, key, _positive_int(data[key], f"{where}: {key}"))
+    if plan.dataloader is not None:
+        from ..io.loaders import LOADERS
+
+        if plan.dataloader not in LOADERS:
+            raise InputError(f"{where}: dataloader {plan.dataloader!r}: expected one of "
+                             f"{', '.join(LOADERS)}")
+    if "prefetch" in data:
+        value = data["prefetch"]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise InputError(f"{where}: prefetch: expected an integer >= 0, got {value!r}")
+        plan.prefetch = value
     if "depth_scale" in data:
         value = data["depth_scale"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:

@@ -1,8 +1,9 @@
 """Running a plan's jobs as Ray tasks, locally or on a cluster.
 
-Scheduling, placement and retries are Ray's: every job is one task that asks for as many CPUs as
-its alignments use threads (``num_cpus=threads``), so Ray runs as many jobs at once as there are
-free CPUs. Only the small :class:`~densevo.batch.plan.JobSpec` and the result dict pass through
+Scheduling, placement and retries are Ray's: every job is one task that asks for the CPUs it
+uses (:attr:`~densevo.batch.plan.JobSpec.cpus`: its alignment threads, plus one when it decodes
+frames ahead in a second thread), so Ray runs as many jobs at once as there are free CPUs and
+they do not oversubscribe them. Only the small :class:`~densevo.batch.plan.JobSpec` and the result dict pass through
 the object store; the workers read the sequences from their paths and write into the output
 folder, so on a cluster both must be on storage that every node sees under the same path.
 """
@@ -118,10 +119,11 @@ def connect(ray: Any, address: str, num_cpus: Optional[int]) -> bool:
 def _check_resources(ray: Any, jobs: List[JobSpec]) -> None:
     cpus = ray.cluster_resources().get("CPU", 0)
     for spec in jobs:
-        if spec.threads > cpus:
+        if spec.cpus > cpus:
+            how = "threads" if spec.cpus == spec.threads else "threads + 1 for prefetch"
             raise DensevoError(
-                f"job {spec.sequence_name}/{spec.config_name} asks for {spec.threads} CPUs "
-                f"(threads), but the Ray cluster has {cpus:g}"
+                f"job {spec.sequence_name}/{spec.config_name} asks for {spec.cpus} CPUs "
+                f"({how}), but the Ray cluster has {cpus:g}"
             )
 
 
@@ -174,7 +176,7 @@ def run_jobs(
                 _check_resources(ray, [jobs[i] for i in todo])
                 task = ray.remote(max_retries=TASK_RETRIES)(run_job)
                 pending: Dict[Any, int] = {
-                    task.options(num_cpus=jobs[i].threads, name=f"densevo {jobs[i].folder}")
+                    task.options(num_cpus=jobs[i].cpus, name=f"densevo {jobs[i].folder}")
                     .remote(jobs[i]): i
                     for i in todo
                 }

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any, List
 
 from ..errors import InputError
-from .argtypes import positive_int as _positive_int
+from ..io.loaders import LOADERS
+from .argtypes import non_negative_int as _non_negative_int, positive_int as _positive_int
 
 
 
@@ -43,6 +44,15 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     p.add_argument("--max-frames", type=_positive_int, default=None,
                    help="track only the first N frames of each sequence")
     p.add_argument("--camera", default=None, help="as densevo run --camera")
+    p.add_argument("--dataloader", choices=tuple(LOADERS), default=None,
+                   help="as densevo run --dataloader (default: chosen from each input)")
+    p.add_argument("--rgb-topic", default=None, help="as densevo run --rgb-topic")
+    p.add_argument("--depth-topic", default=None, help="as densevo run --depth-topic")
+    p.add_argument("--camera-info-topic", default=None,
+                   help="as densevo run --camera-info-topic")
+    p.add_argument("--prefetch", type=_non_negative_int, default=None, metavar="N",
+                   help="frames each job decodes ahead in a second thread (default 0: in the "
+                        "job's thread; N > 0 makes each task ask for one CPU more)")
     p.add_argument("--address", default=None,
                    help="Ray cluster: 'auto' or ray://host:port (default: a local Ray)")
     p.add_argument("--num-cpus", type=_positive_int, default=None,
@@ -70,7 +80,8 @@ def _plan(args: argparse.Namespace):
         key, values = parse_grid_arg(text)
         grid[key] = values
     plan.grid = list(grid.items())
-    for name in ("mode", "threads", "max_frames", "camera", "address", "num_cpus"):
+    for name in ("mode", "threads", "max_frames", "camera", "address", "num_cpus", "dataloader",
+                 "rgb_topic", "depth_topic", "camera_info_topic", "prefetch"):
         value = getattr(args, name)
         if value is not None:
             setattr(plan, name, value)
