@@ -45,6 +45,12 @@ def fr1_dir() -> Path:
     return FR1_DIR
 
 
+@pytest.fixture
+def fr1_dir_or_none():
+    """The real TUM fr1/xyz chunk when it is beside the repository, else None (no skip)."""
+    return FR1_DIR if (FR1_DIR / "rgb.txt").is_file() else None
+
+
 def write(path: Path, text: str) -> Path:
     path.write_text(text, encoding="utf-8")
     return path
@@ -370,6 +376,86 @@ def test_corrupt_missing_and_mismatched_images(tmp_path):
     Image.fromarray(np.zeros((41, 50), dtype=np.uint16)).save(tmp_path / "depth.png")
     with pytest.raises(InputError, match="sizes differ"):
         read_frame_pair(tmp_path / "ok.png", tmp_path / "depth.png")
+
+
+def _pillow_pixels(path: Path, kind: str):
+    """What Pillow alone gives for ``path`` (the reference of the OpenCV path), or the error."""
+    from densevo.io import tum
+
+    to_array = tum._rgb_array if kind == "rgb" else tum._depth_array
+    try:
+        return tum._decode_image(path, lambda img: to_array(path, img))
+    except InputError as exc:
+        return exc
+
+
+def test_png_decoding_with_opencv_gives_pillows_pixels_and_errors(tmp_path, fr1_dir_or_none):
+    """read_rgb / read_depth take OpenCV's decoder for plain RGB8 and gray16 PNGs: the arrays
+    (values, dtype, shape, order) are Pillow's, and every other file (other layouts, a tRNS
+    chunk, truncated, flipped bits) goes to Pillow, with the same result or the same error."""
+    from PIL import Image, PngImagePlugin
+
+    from densevo.io import png_decode
+
+    if not png_decode.opencv_available():
+        pytest.skip("OpenCV (cv2) is not installed: images are decoded by Pillow only")
+    rng = np.random.default_rng(5)
+    ramp = np.arange(64, dtype=np.uint8)[None, :, None]
+    rgb = (rng.integers(0, 40, size=(48, 64, 3)) + ramp).astype(np.uint8)
+    depth = rng.integers(0, 65536, size=(48, 64)).astype(np.uint16)
+    gamma = PngImagePlugin.PngInfo()
+    gamma.add(b"gAMA", (45455).to_bytes(4, "big"))
+    files = {
+        "rgb8": (Image.fromarray(rgb), {}, "rgb", True),
+        "rgb8_gamma": (Image.fromarray(rgb), {"pnginfo": gamma}, "rgb", True),
+        "rgb8_trns": (Image.fromarray(rgb), {"transparency": (1, 2, 3)}, "rgb", False),
+        "gray8": (Image.fromarray(rgb[..., 0]), {}, "rgb", False),
+        "palette": (Image.fromarray(rgb).convert("P"), {}, "rgb", False),
+        "rgba": (Image.fromarray(np.dstack([rgb, rgb[..., :1]])), {}, "rgb", False),
+        "depth16": (Image.fromarray(depth), {}, "depth", True),
+        "depth16_as_rgb": (Image.fromarray(depth), {}, "rgb", False),
+        "rgb8_as_depth": (Image.fromarray(rgb), {}, "depth", False),
+    }
+    for name, (img, kw, kind, fast) in files.items():
+        path = tmp_path / f"{name}.png"
+        img.save(path, **kw)
+        layout = png_decode.RGB8 if kind == "rgb" else png_decode.GRAY16
+        assert (png_decode.read_png(path, layout) is not None) == fast, name
+        expected = _pillow_pixels(path, kind)
+        reader = read_rgb if kind == "rgb" else read_depth
+        if isinstance(expected, InputError):
+            with pytest.raises(InputError, match="depth must be 16-bit|expected an 8-bit"):
+                reader(path)
+            continue
+        got = reader(path)
+        assert got.dtype == expected.dtype and got.flags.c_contiguous, name
+        np.testing.assert_array_equal(got, expected, err_msg=name)
+    # Damaged files: a truncated one and bit flips all over it. OpenCV never sees them (their
+    # CRC or IEND is wrong), so the outcome is Pillow's, error or pixels.
+    data = (tmp_path / "rgb8.png").read_bytes()
+    damaged = tmp_path / "damaged.png"
+    for k in [len(data) - 1, len(data) // 2] + list(range(8, len(data), 37)):
+        for cut in (False, True):
+            damaged.write_bytes(data[:k] if cut else
+                                data[:k] + bytes([data[k] ^ 0x10]) + data[k + 1:])
+            assert png_decode.read_png(damaged, png_decode.RGB8) is None, (k, cut)
+            expected = _pillow_pixels(damaged, "rgb")
+            if isinstance(expected, InputError):
+                with pytest.raises(InputError) as info:
+                    read_rgb(damaged)
+                assert str(info.value) == str(expected)
+            else:
+                np.testing.assert_array_equal(read_rgb(damaged), expected)
+    # Real TUM frames, when the data is beside the repository.
+    if fr1_dir_or_none is not None:
+        seq = load_sequence(fr1_dir_or_none)
+        for k in (0, len(seq) - 1):
+            assert png_decode.read_png(Path(seq.rgb_paths[k]), png_decode.RGB8) is not None
+            assert png_decode.read_png(Path(seq.depth_paths[k]), png_decode.GRAY16) is not None
+            np.testing.assert_array_equal(read_rgb(seq.rgb_paths[k]),
+                                          _pillow_pixels(Path(seq.rgb_paths[k]), "rgb"))
+            np.testing.assert_array_equal(read_depth(seq.depth_paths[k]),
+                                          _pillow_pixels(Path(seq.depth_paths[k]), "depth"))
 
 
 # --------------------------------------------------------------------------------------------

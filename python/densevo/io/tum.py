@@ -23,6 +23,7 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..errors import InputError
+from . import png_decode
 from ._text import PathLike, iter_records, parse_float
 from .camera_presets import CAMERA_PRESETS, CameraSpec, preset_for_folder
 from .trajectory import Trajectory, read_trajectory
@@ -174,7 +175,12 @@ def read_rgb(path: PathLike) -> np.ndarray:
 
     8-bit gray, palette and RGBA images are converted to 3 channels (alpha dropped); other modes
     (e.g. 16-bit) raise :class:`InputError`, as do missing, unreadable or corrupt files.
+    Plain 8-bit RGB PNGs are decoded by OpenCV when it is installed (the same pixels, faster:
+    :mod:`densevo.io.png_decode`), everything else by Pillow.
     """
+    fast = png_decode.read_png(Path(path), png_decode.RGB8)
+    if fast is not None:
+        return fast
     return _decode_image(path, lambda img: _rgb_array(path, img))
 
 
@@ -183,8 +189,12 @@ def read_depth(path: PathLike) -> np.ndarray:
 
     The image must be single-channel 16-bit; an 8-bit image (which would silently quantise depth
     to 256 levels) raises :class:`InputError` ("depth must be 16-bit"), as do missing, unreadable
-    or corrupt files.
+    or corrupt files. 16-bit gray PNGs are decoded by OpenCV when it is installed, as in
+    :func:`read_rgb`.
     """
+    fast = png_decode.read_png(Path(path), png_decode.GRAY16)
+    if fast is not None:
+        return fast
     return _decode_image(path, lambda img: _depth_array(path, img))
 
 
