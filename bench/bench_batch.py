@@ -3,25 +3,32 @@
 Four jobs (two sequences x two configurations, ``weight=huber`` and ``weight=student_t``, one
 thread each) are run, in the same invocation of this script:
 
-- serially: ``densevo run SEQ --config CFG`` four times, one process after the other (the shell
-  loop a user would write);
+- serially: ``densevo run SEQ --config CFG --threads 1`` four times, one process after the other
+  (the shell loop a user would write; default read-ahead, so each run keeps about 1.4 cores busy);
 - as a batch: one ``densevo batch PLAN.toml`` process on a local Ray started by the command
   (Ray's start-up and shut-down included), into a new output folder, so that no job is skipped.
+  Each job asks Ray for one CPU and uses one (it decodes in its own thread).
 
-The two alternate for ``--repeats`` rounds; medians are printed, with the ratio batch / serial
-(target: <= 0.65 on a 2-core machine), the load average before and after, and whether every batch
-trajectory equals its serial one byte for byte.
+The two alternate for ``--repeats`` rounds. Each round prints its parts: the wall and CPU time of
+every serial run and of every batch job, Ray's start-up, the CPU time of the batch command and
+the processes it waited for, the CPU time the whole machine spent meanwhile (other users
+included) and the load average before and after. At the end: medians, the ratio batch / serial
+(target: <= 0.65 on a 2-core machine) and whether every batch trajectory equals its serial one
+byte for byte.
 
 By default the sequences are synthetic: ``--rendered`` frames are rendered once per sequence with
-``densevo.synth`` (cached in ``--work``), and each played sequence runs through them forward and
-back (a ping-pong of the same images with new timestamps and the matching ground truth) up to
-``--frames`` frames, so that a job lasts long enough without rendering many frames.
-``--sequences DIR DIR`` takes TUM-layout folders instead (``--max-frames`` limits them).
+``densevo.synth`` at ``--size`` (cached in ``--work``), and each played sequence runs through
+them forward and back (a ping-pong of the same images with new timestamps and the matching
+ground truth) up to ``--frames`` frames, so that a job lasts long enough without rendering many
+frames. ``--sequences DIR [DIR]`` takes TUM-layout folders instead (``--max-frames`` limits
+them); with one folder the second sequence is the same frames under another folder name (a
+folder of links), e.g. ``--sequences /data/rgbd_dataset_freiburg1_rpy``.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import re
 import resource
@@ -31,7 +38,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import List, Optional
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = {"weight=huber": 'weight = "huber"\n', "weight=student_t": 'weight = "student_t"\n'}
@@ -40,6 +47,39 @@ CONFIGS = {"weight=huber": 'weight = "huber"\n', "weight=student_t": 'weight = "
 def _children_cpu() -> float:
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     return usage.ru_utime + usage.ru_stime
+
+
+def _machine_cpu() -> float:
+    """CPU seconds the whole machine has spent busy (all users), from /proc/stat; nan when it
+    cannot be read (not Linux)."""
+    try:
+        fields = open("/proc/stat", encoding="ascii").readline().split()[1:]
+    except OSError:
+        return float("nan")
+    ticks = [int(v) for v in fields]
+    idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle + iowait
+    return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+class Phase:
+    """Wall time, CPU time of the children, machine CPU and load average around a block."""
+
+    def __enter__(self) -> "Phase":
+        self.load0 = os.getloadavg()[0]
+        self.machine0 = _machine_cpu()
+        self.cpu0 = _children_cpu()
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.seconds = time.perf_counter() - self.t0
+        self.cpu = _children_cpu() - self.cpu0
+        self.machine = _machine_cpu() - self.machine0
+        self.load1 = os.getloadavg()[0]
+
+    def line(self) -> str:
+        return (f"machine busy {self.machine:.1f} CPU s ({self.machine / self.seconds:.2f} of "
+                f"{os.cpu_count()} cores), load {self.load0:.2f} -> {self.load1:.2f}")
 
 
 def _env() -> dict:
@@ -85,28 +125,43 @@ def _ping_pong(src: Path, dst: Path, frames: int) -> Path:
     return dst
 
 
-def _serial(sequences: List[Path], work: Path, max_frames: Optional[int]) -> Tuple[float, float]:
-    """Wall time of the loop and the CPU time (user + system) of its processes."""
+def _second_view(src: Path, work: Path) -> Path:
+    """The frames of TUM folder ``src`` under another folder name (links to its files): a second
+    sequence of the same length. The name keeps ``src``'s, so that it implies the same camera."""
+    dst = work / f"{src.name}_copy"
+    shutil.rmtree(dst, ignore_errors=True)
+    dst.mkdir(parents=True)
+    for entry in src.iterdir():
+        (dst / entry.name).symlink_to(entry.resolve(), target_is_directory=entry.is_dir())
+    return dst
+
+
+def _serial(sequences: List[Path], work: Path, max_frames: Optional[int]) -> dict:
+    """The loop: its wall and CPU time (user + system of its processes), and every run's."""
     out = work / "serial"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir()
-    cpu0 = _children_cpu()
-    t0 = time.perf_counter()
-    for seq in sequences:
-        for name in CONFIGS:
-            cmd = [sys.executable, "-m", "densevo", "run", str(seq), "--config",
-                   str(work / f"{name}.toml"), "--threads", "1", "-o",
-                   str(out / f"{seq.name}__{name}.txt")]
-            if max_frames:
-                cmd += ["--max-frames", str(max_frames)]
-            subprocess.run(cmd, check=True, env=_env(), stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
-    seconds = time.perf_counter() - t0
-    return seconds, _children_cpu() - cpu0
+    runs = []
+    with Phase() as phase:
+        for seq in sequences:
+            for name in CONFIGS:
+                cmd = [sys.executable, "-m", "densevo", "run", str(seq), "--config",
+                       str(work / f"{name}.toml"), "--threads", "1", "-o",
+                       str(out / f"{seq.name}__{name}.txt")]
+                if max_frames:
+                    cmd += ["--max-frames", str(max_frames)]
+                cpu0, t0 = _children_cpu(), time.perf_counter()
+                subprocess.run(cmd, check=True, env=_env(), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+                runs.append((f"{seq.name}/{name}", time.perf_counter() - t0,
+                             _children_cpu() - cpu0))
+    return {"seconds": phase.seconds, "cpu": phase.cpu, "phase": phase, "runs": runs}
 
 
-def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> Tuple[float, float]:
-    """Wall time of the batch command and the Ray start-up time it reports."""
+def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> dict:
+    """The batch command: its wall time, Ray's start-up (which it reports), the CPU time of
+    the command and the processes it waited for, and every job's wall and CPU time (from
+    summary.csv)."""
     out = work / "batch"
     shutil.rmtree(out, ignore_errors=True)
     plan = work / "plan.toml"
@@ -116,20 +171,22 @@ def _batch(sequences: List[Path], work: Path, max_frames: Optional[int]) -> Tupl
         lines.append(f"max_frames = {max_frames}")
     lines += ["[grid]", f"weight = {[n.split('=')[1] for n in CONFIGS]!r}"]
     plan.write_text("\n".join(lines).replace("'", '"') + "\n")
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "densevo", "batch", str(plan), "--no-plot"],
-                          env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                          text=True)
-    seconds = time.perf_counter() - t0
+    with Phase() as phase:
+        proc = subprocess.run([sys.executable, "-m", "densevo", "batch", str(plan), "--no-plot"],
+                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True)
     if proc.returncode != 0:
         raise SystemExit(f"densevo batch failed:\n{proc.stderr}")
     last = [line for line in proc.stderr.splitlines() if " jobs in " in line]
-    ray_start = 0.0
+    ray_start = float("nan")
     if last:
-        print(f"    {last[-1]}")
         match = re.search(r"Ray start ([0-9.]+) s", last[-1])
-        ray_start = float(match.group(1)) if match else 0.0
-    return seconds, ray_start
+        ray_start = float(match.group(1)) if match else ray_start
+    with open(out / "summary.csv", newline="", encoding="utf-8") as f:
+        jobs = [(f"{r['sequence']}/{r['config']}", float(r["job_seconds"]),
+                 float(r["job_cpu_seconds"])) for r in csv.DictReader(f)]
+    return {"seconds": phase.seconds, "cpu": phase.cpu, "phase": phase, "ray_start": ray_start,
+            "jobs": jobs}
 
 
 def _identical(sequences: List[Path], work: Path) -> bool:
@@ -145,12 +202,12 @@ def _identical(sequences: List[Path], work: Path) -> bool:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--work", type=Path, default=Path("/tmp/densevo-bench-batch"))
-    p.add_argument("--sequences", type=Path, nargs=2, default=None,
-                   help="two TUM-layout folders instead of the synthetic ones")
+    p.add_argument("--sequences", type=Path, nargs="+", default=None,
+                   help="one or two TUM-layout folders instead of the synthetic ones")
     p.add_argument("--max-frames", type=int, default=None)
     p.add_argument("--frames", type=int, default=900, help="frames of each synthetic sequence")
     p.add_argument("--rendered", type=int, default=40, help="rendered frames it plays")
-    p.add_argument("--size", default="320x240")
+    p.add_argument("--size", default="640x480", help="of the synthetic frames (TUM's size)")
     p.add_argument("--repeats", type=int, default=1)
     args = p.parse_args()
     t_start = time.perf_counter()
@@ -159,7 +216,11 @@ def main() -> int:
     for name, text in CONFIGS.items():
         (work / f"{name}.toml").write_text(text)
     if args.sequences:
+        if len(args.sequences) > 2:
+            p.error("--sequences takes one or two folders")
         sequences = [s.resolve() for s in args.sequences]
+        if len(sequences) == 1:
+            sequences.append(_second_view(sequences[0], work))
     else:
         size = tuple(int(v) for v in args.size.split("x"))
         sequences = [
@@ -167,25 +228,36 @@ def main() -> int:
                        args.frames)
             for seed in (1, 2)
         ]
-    print(f"4 jobs: {', '.join(s.name for s in sequences)} x {', '.join(CONFIGS)}; "
+    print(f"4 jobs: {', '.join(s.name for s in sequences)} x {', '.join(CONFIGS)}"
+          f"{f', max {args.max_frames} frames' if args.max_frames else ''}; "
           f"{os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.2f}")
     serial, batch = [], []
     for r in range(args.repeats):
         steps = [("serial", _serial, serial), ("batch", _batch, batch)]
-        for label, fn, times in (steps if r % 2 == 0 else steps[::-1]):
-            t, extra = fn(sequences, work, args.max_frames)
-            times.append((t, extra))
-            note = f"CPU {extra:.1f} s" if label == "serial" else f"Ray start {extra:.1f} s"
-            print(f"  round {r + 1} {label}: {t:.1f} s ({note})")
-    s = statistics.median(t for t, _ in serial)
-    b = statistics.median(t for t, _ in batch)
-    ray_start = statistics.median(x for _, x in batch)
-    cpu = statistics.median(x for _, x in serial)
-    ratio = b / s
-    print(f"median serial loop {s:.1f} s (CPU {cpu:.1f} s, {cpu / s:.2f} cores busy), median "
-          f"batch {b:.1f} s (Ray start {ray_start:.1f} s), ratio {ratio:.3f} "
+        for label, fn, results in (steps if r % 2 == 0 else steps[::-1]):
+            m = fn(sequences, work, args.max_frames)
+            results.append(m)
+            if label == "serial":
+                print(f"  round {r + 1} serial: {m['seconds']:.1f} s, CPU {m['cpu']:.1f} s "
+                      f"({m['cpu'] / m['seconds']:.2f} cores busy); {m['phase'].line()}")
+                for name, t, cpu in m["runs"]:
+                    print(f"    run {name}: {t:.1f} s, CPU {cpu:.1f} s")
+            else:
+                job_cpu = sum(cpu for _, _, cpu in m["jobs"])
+                print(f"  round {r + 1} batch: {m['seconds']:.1f} s (Ray start {m['ray_start']:.1f}"
+                      f" s), CPU of the jobs {job_cpu:.1f} s, of the command and the processes "
+                      f"it waited for {m['cpu']:.1f} s; {m['phase'].line()}")
+                for name, t, cpu in m["jobs"]:
+                    print(f"    job {name}: {t:.1f} s, CPU {cpu:.1f} s")
+    s_med = statistics.median(m["seconds"] for m in serial)
+    b_med = statistics.median(m["seconds"] for m in batch)
+    ray_start = statistics.median(m["ray_start"] for m in batch)
+    cpu = statistics.median(m["cpu"] for m in serial)
+    ratio = b_med / s_med
+    print(f"median serial loop {s_med:.1f} s (CPU {cpu:.1f} s, {cpu / s_med:.2f} cores busy), "
+          f"median batch {b_med:.1f} s (Ray start {ray_start:.1f} s), ratio {ratio:.3f} "
           f"(target <= 0.65: {'met' if ratio <= 0.65 else 'NOT met'}); without Ray's "
-          f"start-up {(b - ray_start) / s:.3f}")
+          f"start-up {(b_med - ray_start) / s_med:.3f}")
     print(f"trajectories of batch and serial runs byte-identical: {_identical(sequences, work)}")
     print(f"load average after: {os.getloadavg()[0]:.2f}; benchmark took "
           f"{time.perf_counter() - t_start:.0f} s")

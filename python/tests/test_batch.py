@@ -180,6 +180,7 @@ def test_job_equals_densevo_run_and_is_skipped_when_finished(sequences, tmp_path
     metrics = json.loads((folder / "metrics.json").read_text())
     assert metrics["frames"] == 6 and metrics["ate_rmse_m"] > 0
     assert result.metrics == metrics
+    assert result.seconds > 0 and result.cpu_seconds > 0
 
     cached = batch_job.finished(spec)
     assert cached is not None and cached.status == "cached" and cached.metrics == metrics
@@ -300,7 +301,7 @@ def test_summary_csv_markdown_and_plot(tmp_path):
                                           "rpe_rot_deg_per_s": 1.5, "fps": 30.0, "seconds": 0.3}
         return batch_job.JobResult(sequence=f"/d/{seq}", sequence_name=seq, config_name=cfg,
                                    folder=f"/o/{seq}/{cfg}", status=status, error=error,
-                                   metrics=metrics)
+                                   metrics=metrics, seconds=0.5, cpu_seconds=0.25)
 
     results = [res("a", "w=huber", "ok", 0.004), res("a", "w=t", "cached", 0.003),
                res("b", "w=huber", "ok", 0.010), res("b", "w=t", "failed", error="x | y")]
@@ -310,10 +311,12 @@ def test_summary_csv_markdown_and_plot(tmp_path):
     assert len(rows) == 4
     assert rows[0]["ate_rmse_mm"] == "4.0" and rows[0]["failed_frames"] == "1"
     assert rows[3]["status"] == "failed" and rows[3]["ate_rmse_mm"] == ""
+    assert (rows[0]["job_seconds"], rows[0]["job_cpu_seconds"]) == ("0.5", "0.25")
+    assert rows[1]["job_seconds"] == "" and rows[1]["job_cpu_seconds"] == ""  # cached
     md = (tmp_path / "s" / "summary.md").read_text().splitlines()
     assert len(md) == 2 + 4
     assert md[1].startswith("|---|---|---|")
-    assert "| a | w=huber | ok | 10 | 1 | 0 | 4.00 | 20.00 | 1.500 | 30.0 | 0.3 |  |" == md[2]
+    assert "| a | w=huber | ok | 10 | 1 | 0 | 4.00 | 20.00 | 1.500 | 30.0 | 0.3 | 0.5 | 0.2 |  |" == md[2]
     assert "x \\| y" in md[5]
     assert (tmp_path / "s" / "ate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

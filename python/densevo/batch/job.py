@@ -77,7 +77,10 @@ class JobResult:
     status: str
     error: str = ""
     metrics: Dict[str, Any] = field(default_factory=dict)
+    #: Wall time of the job, and the CPU time (user + system) of its process meanwhile: about
+    #: ``seconds`` for a one-thread job without prefetch.
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -223,7 +226,7 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
     """Run one job into ``spec.folder``; returns :meth:`JobResult.to_dict` (never raises for a
     bad input or a failing run: that is a ``failed`` result with the one-line error, also
     written at the end of the job's log)."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     folder = Path(spec.folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -246,4 +249,5 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
         except KeyboardInterrupt:
             result = _result(spec, "interrupted", error="interrupted")
     result.seconds = time.perf_counter() - t0
+    result.cpu_seconds = time.process_time() - cpu0
     return result.to_dict()

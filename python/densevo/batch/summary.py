@@ -14,7 +14,8 @@ __all__ = ["COLUMNS", "plot_ate", "summary_rows", "write_summary"]
 
 COLUMNS = [
     "sequence", "config", "status", "frames", "failed_frames", "skipped_frames", "ate_rmse_mm",
-    "rpe_trans_mm_per_s", "rpe_rot_deg_per_s", "fps", "seconds", "error", "folder",
+    "rpe_trans_mm_per_s", "rpe_rot_deg_per_s", "fps", "seconds", "job_seconds",
+    "job_cpu_seconds", "error", "folder",
 ]
 
 
@@ -39,6 +40,10 @@ def summary_rows(results: Sequence[JobResult]) -> List[Dict[str, Any]]:
             "rpe_rot_deg_per_s": m.get("rpe_rot_deg_per_s"),
             "fps": m.get("fps"),
             "seconds": m.get("seconds"),
+            # The whole job in this batch (opening the input, tracking, evaluating, writing)
+            # and the CPU time of its process; unknown for a job finished by an earlier batch.
+            "job_seconds": None if r.status == "cached" else r.seconds,
+            "job_cpu_seconds": None if r.status == "cached" else r.cpu_seconds,
             "error": r.error,
             "folder": r.folder,
         })
@@ -54,7 +59,7 @@ def _text(value: Any, digits: int) -> str:
 
 
 _DIGITS = {"ate_rmse_mm": 2, "rpe_trans_mm_per_s": 2, "rpe_rot_deg_per_s": 3, "fps": 1,
-           "seconds": 1}
+           "seconds": 1, "job_seconds": 1, "job_cpu_seconds": 1}
 
 
 def _markdown_cell(text: str) -> str:
