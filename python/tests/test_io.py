@@ -389,16 +389,35 @@ def _pillow_pixels(path: Path, kind: str):
         return exc
 
 
-def test_png_decoding_with_opencv_gives_pillows_pixels_and_errors(tmp_path, fr1_dir_or_none):
+class _WithoutRgbFlag:
+    """cv2 as an OpenCV older than 4.10 shows it: without IMREAD_COLOR_RGB."""
+
+    def __init__(self, cv2):
+        self._cv2 = cv2
+
+    def __getattr__(self, name):
+        if name == "IMREAD_COLOR_RGB":
+            raise AttributeError(name)
+        return getattr(self._cv2, name)
+
+
+@pytest.mark.parametrize("rgb_flag", [True, False], ids=["imread_color_rgb", "bgr_reversed"])
+def test_png_decoding_with_opencv_gives_pillows_pixels_and_errors(tmp_path, fr1_dir_or_none,
+                                                                   monkeypatch, rgb_flag):
     """read_rgb / read_depth take OpenCV's decoder for plain RGB8 and gray16 PNGs: the arrays
     (values, dtype, shape, order) are Pillow's, and every other file (other layouts, a tRNS
-    chunk, truncated, flipped bits) goes to Pillow, with the same result or the same error."""
+    chunk, truncated, flipped bits) goes to Pillow, with the same result or the same error.
+    Both ways to RGB order: decoded so (OpenCV >= 4.10), or BGR reversed."""
     from PIL import Image, PngImagePlugin
 
     from densevo.io import png_decode
 
     if not png_decode.opencv_available():
         pytest.skip("OpenCV (cv2) is not installed: images are decoded by Pillow only")
+    if not rgb_flag:
+        monkeypatch.setattr(png_decode, "_cv2", _WithoutRgbFlag(png_decode._opencv()))
+    elif not hasattr(png_decode._opencv(), "IMREAD_COLOR_RGB"):
+        pytest.skip("this OpenCV has no IMREAD_COLOR_RGB (older than 4.10)")
     rng = np.random.default_rng(5)
     ramp = np.arange(64, dtype=np.uint8)[None, :, None]
     rgb = (rng.integers(0, 40, size=(48, 64, 3)) + ramp).astype(np.uint8)

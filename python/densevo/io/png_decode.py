@@ -85,8 +85,7 @@ def read_png(path: Path, layout: tuple) -> Optional[np.ndarray]:
     well-formed (:func:`_layout`), or OpenCV cannot decode it (the caller then uses Pillow).
 
     The array is what Pillow gives for the same file (``np.array(Image.open(path))``): both
-    decode the samples without gamma or colour-profile conversion and without EXIF rotation
-    (``IMREAD_UNCHANGED``)."""
+    decode the samples without gamma or colour-profile conversion and without EXIF rotation."""
     cv2 = _opencv()
     if cv2 is None or path.suffix.lower() != ".png":
         return None
@@ -97,14 +96,23 @@ def read_png(path: Path, layout: tuple) -> Optional[np.ndarray]:
     found = _layout(data)
     if found is None or found[:2] != layout or found[2]:
         return None
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    rgb_flag = getattr(cv2, "IMREAD_COLOR_RGB", None) if layout == RGB8 else None
+    if rgb_flag is not None:
+        # OpenCV >= 4.10 decodes straight to RGB order. The layout is already RGB8, so
+        # IMREAD_COLOR converts nothing; EXIF orientation is ignored, as Pillow does.
+        flags = rgb_flag | cv2.IMREAD_IGNORE_ORIENTATION
+    else:
+        flags = cv2.IMREAD_UNCHANGED
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
     if image is None:
         return None
     if layout == RGB8:
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             return None
-        # BGR -> RGB with numpy: cv2.cvtColor may run on OpenCV's own thread pool, and a run
-        # must use no threads besides those it declares.
+        if rgb_flag is not None:
+            return image
+        # BGR -> RGB with numpy (about 3 ms for 640x480): cv2.cvtColor may run on OpenCV's
+        # own thread pool, and a run must use no threads besides those it declares.
         return np.ascontiguousarray(image[:, :, ::-1])
     if image.ndim != 2 or image.dtype != np.uint16:
         return None
