@@ -218,7 +218,8 @@ def main() -> int:
     if args.sequences:
         if len(args.sequences) > 2:
             p.error("--sequences takes one or two folders")
-        sequences = [s.resolve() for s in args.sequences]
+        # Not resolved: a link's target may have another name, and the name implies the camera.
+        sequences = [Path(os.path.abspath(s)) for s in args.sequences]
         if len(sequences) == 1:
             sequences.append(_second_view(sequences[0], work))
     else:
