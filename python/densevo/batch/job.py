@@ -16,7 +16,8 @@ ahead does not change the results.
 Folder of a job::
 
     options.json            every option of the run, as a ``densevo run --config`` file
-    job.json                the sequence, the plan's configuration, the camera, max_frames
+    job.json                the sequence and its dataloader, the plan's configuration, the
+                            camera, max_frames, the input flags, the prefetch
     trajectory.txt          TUM trajectory, written as the run goes
     trajectory.txt.frames.csv   per-frame CSV (status, iterations, time, covariance, pose)
     metrics.json            ATE, RPE, fps, failed and skipped frames (the ``run --json`` object)
@@ -48,7 +49,7 @@ from ..cli.run import _image_size as image_size, track_and_report
 from ..errors import DensevoError, InputError
 from ..io.camera_file import camera_list, resolve_camera
 from ..io.resume import sidecar_path
-from ..options import build_options
+from ..options import OdometryOptions, build_options
 from .plan import JobSpec
 
 __all__ = ["DONE", "JobResult", "METRICS", "OPTIONS", "TRAJECTORY", "finished", "one_line",
@@ -173,7 +174,7 @@ def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
 
 
 def _track_opened(spec: JobSpec, folder: Path, may_resume: bool, opened: inputs.OpenedInput,
-                  options: Any) -> JobResult:
+                  options: OdometryOptions) -> JobResult:
     sequence, camera, camera_source = opened.sequence, opened.camera, opened.camera_source
     for warning in opened.warnings:
         print(f"densevo: warning: {warning}", file=sys.stderr)
