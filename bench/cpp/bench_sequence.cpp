@@ -50,7 +50,7 @@ PinholeCamera readCamera(const std::string& dir) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s DIR [frames] [threads] [finest_level] [min_gradient]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s DIR [frames] [threads] [finest_level] [min_gradient] [selection]\n", argv[0]);
     return 2;
   }
   const std::string dir = argv[1];
@@ -59,6 +59,7 @@ int main(int argc, char** argv) {
   opt.threads = argc > 3 ? std::atoi(argv[3]) : 1;
   opt.finest_level = argc > 4 ? std::atoi(argv[4]) : 0;
   if (argc > 5) opt.min_gradient = static_cast<float>(std::atof(argv[5]));
+  if (argc > 6) opt.selection = densevo::parseSelectionRule(argv[6]);  // "threshold" or "adaptive"
   const PinholeCamera cam = readCamera(dir);
   const int W = cam.width(), H = cam.height();
   std::vector<std::vector<std::uint8_t>> rgb;

@@ -29,10 +29,13 @@ LINE = re.compile(
 )
 
 
-def run_once(binary: str, raw: str, frames: int, threads: int, level: int, min_gradient: str | None) -> dict:
+def run_once(binary: str, raw: str, frames: int, threads: int, level: int, min_gradient: str | None,
+             selection: str | None = None) -> dict:
     cmd = [binary, raw, str(frames), str(threads), str(level)]
-    if min_gradient is not None:
-        cmd.append(min_gradient)
+    if min_gradient is not None or selection is not None:
+        cmd.append(min_gradient if min_gradient is not None else "0.025")
+    if selection is not None:
+        cmd.append(selection)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -60,6 +63,9 @@ def main() -> None:
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2], help="finest levels to compare")
     ap.add_argument("--pairs", type=int, default=11, help="interleaved (old, new) pairs per level")
     ap.add_argument("--min-gradient", default=None, help="passed on to bench_sequence (default: its own)")
+    ap.add_argument("--new-selection", default=None, choices=("threshold", "adaptive"),
+                    help="selection rule of the new build (builds from before the adaptive rule "
+                         "know only the threshold; 'threshold' compares like with like)")
     ap.add_argument("--json", default=None, help="also write every run and the summary to this file")
     args = ap.parse_args()
     if args.pairs < 1:
@@ -71,8 +77,9 @@ def main() -> None:
         for lv in args.levels:
             first_old = p % 2 == 0
             order = (args.old, args.new) if first_old else (args.new, args.old)
-            a = run_once(order[0], args.raw, args.frames, args.threads, lv, args.min_gradient)
-            b = run_once(order[1], args.raw, args.frames, args.threads, lv, args.min_gradient)
+            sel = {args.old: None, args.new: args.new_selection}
+            a = run_once(order[0], args.raw, args.frames, args.threads, lv, args.min_gradient, sel[order[0]])
+            b = run_once(order[1], args.raw, args.frames, args.threads, lv, args.min_gradient, sel[order[1]])
             runs[lv].append((a, b) if first_old else (b, a))
         print(f"pair {p + 1}/{args.pairs} done (load {loadavg()})", file=sys.stderr, flush=True)
     load_after = loadavg()
