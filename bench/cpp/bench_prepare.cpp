@@ -3,6 +3,7 @@
 // pass and set the fastest of `rounds` calls in microseconds (the minimum, because on a shared
 // machine every other statistic measures the other processes as well). Usage:
 //   bench_prepare DIR [rounds]
+#include "raw_frames.hpp"
 #include "densevo/camera/pinhole.hpp"
 #include "densevo/image/pyramid.hpp"
 #include "densevo/simd/dispatch.hpp"
@@ -16,33 +17,11 @@
 #include <vector>
 
 using namespace densevo;
+using densevo::bench::readCamera;
+using densevo::bench::readRaw;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-template <class T>
-std::vector<T> readRaw(const std::string& path, std::size_t n) {
-  std::vector<T> v(n);
-  std::ifstream f(path, std::ios::binary);
-  if (!f.read(reinterpret_cast<char*>(v.data()), static_cast<std::streamsize>(n * sizeof(T)))) {
-    std::fprintf(stderr, "cannot read %s (export the frames with bench/cpp/export_raw.py)\n", path.c_str());
-    std::exit(1);
-  }
-  return v;
-}
-// DIR/camera.txt: "fx fy cx cy width height [k1 k2 p1 p2 k3]" (as bench_sequence reads it).
-PinholeCamera readCamera(const std::string& dir) {
-  std::ifstream f(dir + "/camera.txt");
-  double fx, fy, cx, cy;
-  int w, h;
-  if (!f || !(f >> fx >> fy >> cx >> cy >> w >> h)) {
-    std::fprintf(stderr, "cannot read %s/camera.txt\n", dir.c_str());
-    std::exit(1);
-  }
-  Distortion d{0, 0, 0, 0, 0};
-  double k[5];
-  if (f >> k[0] >> k[1] >> k[2] >> k[3] >> k[4]) d = Distortion{k[0], k[1], k[2], k[3], k[4]};
-  return PinholeCamera(fx, fy, cx, cy, w, h, d);
-}
 template <class F>
 double microseconds(F&& f) {
   const auto a = Clock::now();

@@ -1,7 +1,8 @@
 // Frame-to-frame tracking of raw 640x480 frames (NN.rgb: uint8 RGB, NN.depth: uint16 /5000),
 // as written by bench/cpp/export_raw.py, with the camera of DIR/camera.txt (written by it too):
 // median time per frame of frame preparation and alignment, iterations and points. Usage:
-//   bench_sequence DIR [frames] [threads] [finest_level] [min_gradient]
+//   bench_sequence DIR [frames] [threads] [finest_level] [min_gradient] [selection]
+#include "raw_frames.hpp"
 #include "densevo/optim/align.hpp"
 
 #include <algorithm>
@@ -14,6 +15,8 @@
 #include <vector>
 
 using namespace densevo;
+using densevo::bench::readCamera;
+using densevo::bench::readRaw;
 using Clock = std::chrono::steady_clock;
 
 namespace {
@@ -21,30 +24,6 @@ double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::durati
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0.0 : v[v.size() / 2];
-}
-template <class T>
-std::vector<T> readRaw(const std::string& path, std::size_t n) {
-  std::vector<T> v(n);
-  std::ifstream f(path, std::ios::binary);
-  if (!f.read(reinterpret_cast<char*>(v.data()), static_cast<std::streamsize>(n * sizeof(T)))) {
-    std::fprintf(stderr, "cannot read %s\n", path.c_str());
-    std::exit(1);
-  }
-  return v;
-}
-// DIR/camera.txt: "fx fy cx cy width height [k1 k2 p1 p2 k3]", as export_raw.py writes it.
-PinholeCamera readCamera(const std::string& dir) {
-  std::ifstream f(dir + "/camera.txt");
-  double fx, fy, cx, cy;
-  int w, h;
-  if (!f || !(f >> fx >> fy >> cx >> cy >> w >> h)) {
-    std::fprintf(stderr, "cannot read %s/camera.txt (export the frames with bench/cpp/export_raw.py)\n", dir.c_str());
-    std::exit(1);
-  }
-  Distortion d{0, 0, 0, 0, 0};
-  double k[5];
-  if (f >> k[0] >> k[1] >> k[2] >> k[3] >> k[4]) d = Distortion{k[0], k[1], k[2], k[3], k[4]};
-  return PinholeCamera(fx, fy, cx, cy, w, h, d);
 }
 }  // namespace
 
