@@ -69,10 +69,12 @@ TARGET_MULTITHREAD_METHODS: Tuple[str, ...] = tuple(
 SCALING_BASELINE_METHODS: Tuple[str, ...] = ("densevo_photo_l0",)
 
 #: Methods whose 1-thread jobs run alone rather than beside another job: the rows that the
-#: report's speed targets (a) and (b) divide. Beside another job a row shares the cores (with
+#: report's speed targets (a), (b) and (e) divide. Beside another job a row shares the cores (with
 #: the host's other work), the caches and the memory bandwidth with whichever job runs next to
 #: it: OpenCV RGB on synth_dynamic once took 111.7 ms per frame of wall time for 60.2 ms of CPU.
-ALONE_METHODS: Tuple[str, ...] = tuple(dict.fromkeys(report.TARGET_L0[:2] + report.TARGET_L1[:2]))
+ALONE_METHODS: Tuple[str, ...] = tuple(dict.fromkeys(
+    report.TARGET_L0[:2] + report.TARGET_L1[:2] + report.TARGET_DEFAULT[:2]
+    + report.TARGET_DEFAULT_L1[:2]))
 
 #: Frames of the rendered sequence the memory run replays (stored once as raw arrays, 1.5 MB
 #: each at 640x480): 30 frames ping-pong 1000 steps with a reversal every 29 frames.
