@@ -369,6 +369,11 @@ def _registry() -> Dict[str, Callable[[], PairMethod]]:
     return {
         "densevo_photo_l0": make(DensevoAlign, "densevo_photo_l0"),
         "densevo_photo_l1": make(DensevoAlign, "densevo_photo_l1", finest_level=1),
+        # The fixed-threshold selection of earlier versions, for comparisons with them.
+        "densevo_photo_l0_threshold": make(DensevoAlign, "densevo_photo_l0_threshold",
+                                           selection="threshold"),
+        "densevo_photo_l1_threshold": make(DensevoAlign, "densevo_photo_l1_threshold",
+                                           selection="threshold", finest_level=1),
         "densevo_geo_l0": make(DensevoAlign, "densevo_geo_l0", geometric_weight=0.1),
         "densevo_geo_l1": make(DensevoAlign, "densevo_geo_l1", geometric_weight=0.1,
                                finest_level=1),
@@ -388,6 +393,8 @@ ODOMETRY_METHODS = ("densevo_odometry_frame", "densevo_odometry_keyframe", "dens
 #: Family and required module of every method name, without importing anything.
 METHOD_INFO: Dict[str, Tuple[str, str]] = {
     "densevo_photo_l0": ("densevo", "densevo"), "densevo_photo_l1": ("densevo", "densevo"),
+    "densevo_photo_l0_threshold": ("densevo", "densevo"),
+    "densevo_photo_l1_threshold": ("densevo", "densevo"),
     "densevo_geo_l0": ("densevo", "densevo"), "densevo_geo_l1": ("densevo", "densevo"),
     "densevo_odometry_frame": ("densevo", "densevo"),
     "densevo_odometry_keyframe": ("densevo", "densevo"),
@@ -553,6 +560,8 @@ def label(name: str) -> str:
 _LABELS = {
     "densevo_photo_l0": "densevo photometric, level 0",
     "densevo_photo_l1": "densevo photometric, level 1",
+    "densevo_photo_l0_threshold": "densevo photometric, level 0, fixed-threshold selection",
+    "densevo_photo_l1_threshold": "densevo photometric, level 1, fixed-threshold selection",
     "densevo_geo_l0": "densevo photo+geometric, level 0",
     "densevo_geo_l1": "densevo photo+geometric, level 1",
     "densevo_odometry_frame": "densevo Odometry, frame mode",

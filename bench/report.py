@@ -153,6 +153,7 @@ _COLOURS = {
 #: Point labels in the plot (the legend has the full names).
 _SHORT = {
     "densevo_photo_l0": "dv photo L0", "densevo_photo_l1": "dv photo L1",
+    "densevo_photo_l0_threshold": "dv photo L0 thr", "densevo_photo_l1_threshold": "dv photo L1 thr",
     "densevo_geo_l0": "dv geo L0", "densevo_geo_l1": "dv geo L1",
     "densevo_odometry_frame": "dv odo frame", "densevo_odometry_keyframe": "dv odo kf",
     "densevo_slam": "dv slam",

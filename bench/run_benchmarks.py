@@ -74,7 +74,7 @@ SCALING_BASELINE_METHODS: Tuple[str, ...] = ("densevo_photo_l0",)
 #: it: OpenCV RGB on synth_dynamic once took 111.7 ms per frame of wall time for 60.2 ms of CPU.
 ALONE_METHODS: Tuple[str, ...] = tuple(dict.fromkeys(
     report.TARGET_L0[:2] + report.TARGET_L1[:2] + report.TARGET_DEFAULT[:2]
-    + report.TARGET_DEFAULT_L1[:2]))
+    + report.TARGET_DEFAULT_L1[:2] + ("densevo_photo_l0_threshold", "densevo_photo_l1_threshold")))
 
 #: Frames of the rendered sequence the memory run replays (stored once as raw arrays, 1.5 MB
 #: each at 640x480): 30 frames ping-pong 1000 steps with a reversal every 29 frames.
