@@ -232,10 +232,12 @@ def test_moving_object_student_t_robust_l2_not():
         t_errors.append(error_of(t.T_cur_ref, pair["T_cur_ref"])[0])
         l2_errors.append(error_of(l2.T_cur_ref, pair["T_cur_ref"])[0])
     assert max(t_errors) < 5.0, t_errors
-    # L2 is clearly worse: every case at least 3x the Student-t error, several mm on average.
+    # L2 is clearly worse: every case at least 3x the Student-t error, millimetres on average
+    # (2.7 mm with the adaptive selection, whose points spread beyond the moving box's edges;
+    # above 3 mm with the fixed threshold).
     for t_mm, l2_mm in zip(t_errors, l2_errors):
         assert l2_mm > 3 * t_mm, (t_errors, l2_errors)
-    assert np.mean(l2_errors) > 3.0, l2_errors
+    assert np.mean(l2_errors) > 2.0, l2_errors
 
 
 # --------------------------------------------------------------------------- covariance

@@ -86,7 +86,7 @@ struct AlignOptions {
   // Reference pixel selection (selectReferencePoints in odometry/frame.hpp).
   /// Threshold: |grad I| >= min_gradient / 2^level. Adaptive: per block, relative to the
   /// level's own gradients, with a point budget (the selection_* options).
-  SelectionRule selection = SelectionRule::Threshold;
+  SelectionRule selection = SelectionRule::Adaptive;
   float min_gradient = 0.025f;  ///< Threshold: |grad I| per pixel (about 6.4/255) at level 0, halved per level
   /// Adaptive: block side in pixels of level 0; level l uses max(8, selection_block / 2^l)
   /// pixels of its own, i.e. the same image regions down to 8 pixels.
