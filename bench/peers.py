@@ -369,11 +369,13 @@ def _registry() -> Dict[str, Callable[[], PairMethod]]:
     return {
         "densevo_photo_l0": make(DensevoAlign, "densevo_photo_l0"),
         "densevo_photo_l1": make(DensevoAlign, "densevo_photo_l1", finest_level=1),
-        # The fixed-threshold selection of earlier versions, for comparisons with them.
+        # The fixed-threshold selection of earlier versions, without a brightness model as they
+        # were, for comparisons with them.
         "densevo_photo_l0_threshold": make(DensevoAlign, "densevo_photo_l0_threshold",
-                                           selection="threshold"),
+                                           selection="threshold", brightness="none"),
         "densevo_photo_l1_threshold": make(DensevoAlign, "densevo_photo_l1_threshold",
-                                           selection="threshold", finest_level=1),
+                                           selection="threshold", brightness="none",
+                                           finest_level=1),
         "densevo_geo_l0": make(DensevoAlign, "densevo_geo_l0", geometric_weight=0.1),
         "densevo_geo_l1": make(DensevoAlign, "densevo_geo_l1", geometric_weight=0.1,
                                finest_level=1),

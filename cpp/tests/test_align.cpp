@@ -351,6 +351,7 @@ TEST(Brightness, KnownGainAndOffsetAreRecoveredWithTheMotion) {
   ExposedPair p;
   p.render();
   AlignOptions none, affine;
+  none.brightness = Brightness::None;
   affine.brightness = Brightness::Affine;
   const AlignResult base = align(*p.ref, *p.cur, none);
   ASSERT_TRUE(base.ok);
@@ -398,6 +399,56 @@ TEST(Brightness, AnImplausibleGainIsDroppedAndReported) {
   ASSERT_TRUE(wide.ok) << toString(wide.status);
   EXPECT_EQ(wide.brightness, BrightnessStatus::Estimated);
   EXPECT_NEAR(wide.gain, 3.0, 0.03);
+}
+
+namespace {
+
+void expectSameAlignment(const AlignResult& a, const AlignResult& b) {
+  EXPECT_EQ(a.status, b.status);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(a.T_cur_ref.matrix(), b.T_cur_ref.matrix());
+  EXPECT_EQ(a.gain, b.gain);
+  EXPECT_EQ(a.offset, b.offset);
+  EXPECT_EQ(a.cost, b.cost);
+}
+
+}  // namespace
+
+TEST(Brightness, AutoUsesTheModelOnlyWhereTheExposureChanged) {
+  ExposedPair p;
+  p.render();
+  AlignOptions none, affine, automatic;
+  none.brightness = Brightness::None;
+  affine.brightness = Brightness::Affine;
+  automatic.brightness = Brightness::Auto;
+  {
+    SCOPED_TRACE("the same exposure: the alignment without the model, bit for bit");
+    const AlignResult res = align(*p.ref, *p.cur, automatic);
+    ASSERT_TRUE(res.ok) << toString(res.status);
+    EXPECT_EQ(res.brightness, BrightnessStatus::Unchanged);
+    expectSameAlignment(res, align(*p.ref, *p.cur, none));
+  }
+  for (const auto& go : {std::make_pair(1.3, -0.05), std::make_pair(0.95, 0.0), std::make_pair(1.0, 0.04)}) {
+    SCOPED_TRACE("gain " + std::to_string(go.first) + ", offset " + std::to_string(go.second) +
+                 ": the affine alignment, bit for bit");
+    const auto cur = p.exposed(go.first, go.second);
+    const AlignResult res = align(*p.ref, *cur, automatic);
+    ASSERT_TRUE(res.ok) << toString(res.status);
+    EXPECT_EQ(res.brightness, BrightnessStatus::Estimated);
+    expectSameAlignment(res, align(*p.ref, *cur, affine));
+  }
+  // The gates are the options: closed, every pair is aligned without the model; open, with it.
+  const auto cur = p.exposed(1.3, -0.05);
+  AlignOptions closed = automatic;
+  closed.brightness_auto_gain = closed.brightness_auto_mean = 10.0;
+  const AlignResult shut = align(*p.ref, *cur, closed);
+  EXPECT_EQ(shut.brightness, BrightnessStatus::Unchanged);
+  expectSameAlignment(shut, align(*p.ref, *cur, none));
+  AlignOptions open = automatic;
+  open.brightness_auto_gain = open.brightness_auto_mean = 0.0;
+  const AlignResult always = align(*p.ref, *p.cur, open);
+  EXPECT_EQ(always.brightness, BrightnessStatus::Estimated);
+  expectSameAlignment(always, align(*p.ref, *p.cur, affine));
 }
 
 TEST(Brightness, TheJointDepthTermDoesNotUseIt) {

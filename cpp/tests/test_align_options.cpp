@@ -48,6 +48,8 @@ TEST(AlignOptions, ValidationNamesTheOption) {
       {"brightness_max_gain", [](AlignOptions& o) { o.brightness_max_gain = 1.0; }},
       {"brightness_max_gain", [](AlignOptions& o) { o.brightness_max_gain = std::nan(""); }},
       {"brightness", [](AlignOptions& o) { o.brightness = static_cast<Brightness>(7); }},
+      {"brightness_auto_gain", [](AlignOptions& o) { o.brightness_auto_gain = -0.01; }},
+      {"brightness_auto_mean", [](AlignOptions& o) { o.brightness_auto_mean = std::nan(""); }},
   };
   for (const auto& c : cases) {
     const std::string msg = rejection(c.second);
@@ -61,8 +63,9 @@ TEST(AlignOptions, NamesRoundTrip) {
   EXPECT_THROW(parseSolver("newton"), std::invalid_argument);
   EXPECT_STREQ(toString(AlignStatus::Inconsistent), "inconsistent");
   EXPECT_STREQ(toString(AlignStatus::NonFiniteStep), "non_finite_step");
-  for (Brightness b : {Brightness::None, Brightness::Affine}) EXPECT_EQ(parseBrightness(toString(b)), b);
+  for (Brightness b : {Brightness::None, Brightness::Affine, Brightness::Auto}) EXPECT_EQ(parseBrightness(toString(b)), b);
   EXPECT_THROW(parseBrightness("linear"), std::invalid_argument);
   EXPECT_STREQ(toString(BrightnessStatus::IllConditioned), "ill_conditioned");
   EXPECT_STREQ(toString(BrightnessStatus::OutOfRange), "out_of_range");
+  EXPECT_STREQ(toString(BrightnessStatus::Unchanged), "unchanged");
 }

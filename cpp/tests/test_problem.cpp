@@ -75,6 +75,7 @@ TEST(AlignmentProblem, RegisteredTermsFollowTheOptions) {
 TEST(AlignmentProblem, AThirdTermIsOneClassAndOneRegistration) {
   Pair p;
   AlignOptions o;
+  o.brightness = Brightness::None;  // the primary term as registered, without the affine model
   o.levels = 3;
   AlignmentProblem one(*p.ref, *p.cur, o, {l2Term(std::make_shared<PhotometricResidual>(), 1.f)});
   AlignmentProblem two(*p.ref, *p.cur, o,

@@ -488,9 +488,14 @@ NB_MODULE(_core, m) {
       .def_prop_rw("brightness", [](const AlignOptions& o) { return std::string(toString(o.brightness)); },
                    [](AlignOptions& o, const std::string& s) { o.brightness = parseBrightness(s); },
                    "Brightness model of the photometric term: 'affine' estimates a gain and an offset, "
-                   "I2 ~ gain I1 + offset, with the motion; 'none' assumes equal exposure.")
+                   "I2 ~ gain I1 + offset, with the motion; 'none' assumes equal exposure; 'auto' is "
+                   "'affine' on the pairs whose image moments show an exposure change, 'none' on the others.")
       .def_rw("brightness_max_gain", &AlignOptions::brightness_max_gain,
               "Plausible gain range [1/max, max] (> 1); leaving it drops the brightness estimate.")
+      .def_rw("brightness_auto_gain", &AlignOptions::brightness_auto_gain,
+              "brightness='auto': the model is used when |ln gain| of the image moments reaches this (>= 0).")
+      .def_rw("brightness_auto_mean", &AlignOptions::brightness_auto_mean,
+              "brightness='auto': ... or when the mean intensities differ by this much (>= 0, in [0, 1] units).")
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
       .def_rw("joint_depth", &AlignOptions::joint_depth,
               "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "

@@ -116,7 +116,7 @@ class FrameResult:
             with the motion (``AlignResult.gain``/``offset``: ``I_cur ~ gain I_ref + offset``);
             1 and 0 unless ``brightness`` is ``'estimated'``.
         brightness: ``AlignResult.brightness`` (``'off'``, ``'estimated'``,
-            ``'ill_conditioned'``, ``'out_of_range'``); ``'off'`` when not aligned.
+            ``'ill_conditioned'``, ``'out_of_range'``, ``'unchanged'``); ``'off'`` when not aligned.
     """
 
     index: int

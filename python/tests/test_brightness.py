@@ -39,7 +39,8 @@ def frames(p, cam, gain=1.0, offset=0.0):
 def test_known_gain_and_offset_are_recovered_with_the_motion(pair):
     p, cam = pair
     ref, cur = frames(p, cam)
-    base = densevo.align(ref, cur)
+    none = densevo.AlignOptions(brightness="none")
+    base = densevo.align(ref, cur, none)
     assert base.ok and base.brightness == "off" and (base.gain, base.offset) == (1.0, 0.0)
     base_mm, base_deg = error_mm_deg(base.T_cur_ref, p["T_cur_ref"])
     affine = densevo.AlignOptions(brightness="affine")
@@ -60,7 +61,7 @@ def test_known_gain_and_offset_are_recovered_with_the_motion(pair):
         t_mm, r_deg = error_mm_deg(r.T_cur_ref, p["T_cur_ref"])
         assert t_mm < max(1.5 * base_mm, 0.1) and r_deg < max(1.5 * base_deg, 0.005), (t_mm, base_mm)
         # Without the model the same pair is tracked worse.
-        plain = densevo.align(ref, cur)
+        plain = densevo.align(ref, cur, none)
         assert error_mm_deg(plain.T_cur_ref, p["T_cur_ref"])[0] > 2 * t_mm
 
 
@@ -71,13 +72,38 @@ def test_an_implausible_gain_is_dropped_and_reported(pair):
     assert r.brightness == "out_of_range" and (r.gain, r.offset) == (1.0, 0.0)
 
 
+def test_auto_uses_the_model_only_where_the_exposure_changed(pair):
+    """``brightness="auto"``: on equally exposed images the alignment without the model, bit for
+    bit (status ``unchanged``); on a changed exposure the affine alignment, bit for bit."""
+    p, cam = pair
+    auto = densevo.AlignOptions(brightness="auto")
+    ref, cur = frames(p, cam)
+    r = densevo.align(ref, cur, auto)
+    plain = densevo.align(ref, cur, densevo.AlignOptions(brightness="none"))
+    assert r.ok and r.brightness == "unchanged" and (r.gain, r.offset) == (1.0, 0.0)
+    assert np.array_equal(r.T_cur_ref, plain.T_cur_ref) and r.iterations == plain.iterations
+    affine = densevo.AlignOptions(brightness="affine")
+    for gain, offset in ((1.1, 0.0), (0.9, 0.0), (1.0, 0.04), (1.0, -0.04)):
+        ref, cur = frames(p, cam, gain, offset)
+        r = densevo.align(ref, cur, auto)
+        a = densevo.align(ref, cur, affine)
+        assert r.ok and r.brightness == "estimated", (gain, offset, r)
+        assert np.array_equal(r.T_cur_ref, a.T_cur_ref) and (r.gain, r.offset) == (a.gain, a.offset)
+    # The gates are options, checked like the others.
+    closed = densevo.AlignOptions(brightness="auto", brightness_auto_gain=1.0, brightness_auto_mean=1.0)
+    assert densevo.align(ref, cur, closed).brightness == "unchanged"
+    for name in ("brightness_auto_gain", "brightness_auto_mean"):
+        with pytest.raises(ValueError, match=name):
+            densevo.AlignOptions(**{name: -0.1})
+
+
 def test_options_round_trip_and_reject_bad_values(tmp_path):
     o = densevo.AlignOptions(brightness="affine", brightness_max_gain=3.0)
     d = align_options_to_dict(o)
     assert d["brightness"] == "affine" and d["brightness_max_gain"] == 3.0
     back = align_options_from_dict(d)
     assert back.brightness == "affine" and back.brightness_max_gain == 3.0
-    assert densevo.AlignOptions().brightness in ("none", "affine")
+    assert densevo.AlignOptions().brightness in ("none", "affine", "auto")
     with pytest.raises(ValueError, match="brightness"):
         densevo.AlignOptions(brightness="linear")
     with pytest.raises(ValueError, match="brightness_max_gain"):

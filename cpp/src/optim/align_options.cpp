@@ -29,6 +29,7 @@ const char* toString(Brightness b) {
   switch (b) {
     case Brightness::None: return "none";
     case Brightness::Affine: return "affine";
+    case Brightness::Auto: return "auto";
   }
   return "?";
 }
@@ -36,7 +37,8 @@ const char* toString(Brightness b) {
 Brightness parseBrightness(const std::string& s) {
   if (s == "none") return Brightness::None;
   if (s == "affine") return Brightness::Affine;
-  throw std::invalid_argument("brightness: expected 'none' or 'affine', got '" + s + "'");
+  if (s == "auto") return Brightness::Auto;
+  throw std::invalid_argument("brightness: expected 'none', 'affine' or 'auto', got '" + s + "'");
 }
 
 const char* toString(BrightnessStatus s) {
@@ -45,6 +47,7 @@ const char* toString(BrightnessStatus s) {
     case BrightnessStatus::Estimated: return "estimated";
     case BrightnessStatus::IllConditioned: return "ill_conditioned";
     case BrightnessStatus::OutOfRange: return "out_of_range";
+    case BrightnessStatus::Unchanged: return "unchanged";
   }
   return "?";
 }
@@ -121,9 +124,14 @@ void AlignOptions::validate() const {
     bad("selection_block_factor: expected a finite value >= 0");
   if (!(selection_floor > 0) || !std::isfinite(selection_floor)) bad("selection_floor: expected a finite value > 0");
   if (!(selection_density > 0 && selection_density <= 1)) bad("selection_density: expected a value in (0, 1]");
-  if (brightness != Brightness::None && brightness != Brightness::Affine) bad("brightness: expected 'none' or 'affine'");
+  if (brightness != Brightness::None && brightness != Brightness::Affine && brightness != Brightness::Auto)
+    bad("brightness: expected 'none', 'affine' or 'auto'");
   if (!(brightness_max_gain > 1 && brightness_max_gain <= 100))
     bad("brightness_max_gain: expected a value in (1, 100], got " + std::to_string(brightness_max_gain));
+  if (!(brightness_auto_gain >= 0) || !std::isfinite(brightness_auto_gain))
+    bad("brightness_auto_gain: expected a finite value >= 0");
+  if (!(brightness_auto_mean >= 0) || !std::isfinite(brightness_auto_mean))
+    bad("brightness_auto_mean: expected a finite value >= 0");
   if (!(geometric_weight >= 0) || !std::isfinite(geometric_weight)) bad("geometric_weight: expected a finite value >= 0");
   if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
   if (!(joint_depth_information > 0 && joint_depth_information <= 1))

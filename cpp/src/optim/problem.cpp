@@ -8,6 +8,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace densevo {
 
@@ -159,7 +160,7 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
     terms_.push_back(std::move(t));
   }
   // The brightness model acts on the photometric residual of the primary term.
-  if (opt_.brightness == Brightness::Affine && std::string(terms_.front().spec.term->name()) == "photometric") {
+  if (opt_.brightness != Brightness::None && std::string(terms_.front().spec.term->name()) == "photometric") {
     ctx_.brightness = true;
     brightness_status_ = BrightnessStatus::Estimated;
   }
@@ -218,6 +219,12 @@ Eigen::Vector2d AlignmentProblem::brightnessStep(const Eigen::Matrix<double, 6, 
 bool AlignmentProblem::matchBrightnessMoments() {
   const TermState& t = terms_.front();
   if (!ctx_.brightness || t.total < 2) return false;
+  if (opt_.brightness == Brightness::Auto && !exposureChanged()) {
+    // No exposure change to compensate: two more unknowns would only fit the noise. The
+    // residuals of the last evaluate (gain 1, offset 0) stay valid.
+    dropBrightness(BrightnessStatus::Unchanged);
+    return false;
+  }
   // I2 = gain I1 + offset - r at the residuals' positions; sums in double.
   double s1 = 0, s11 = 0, s2 = 0, s22 = 0;
   for (int k = 0; k < chunks_.count; ++k) {
@@ -245,6 +252,38 @@ bool AlignmentProblem::matchBrightnessMoments() {
   }
   setBrightness(ab);
   return true;
+}
+
+namespace {
+
+/// Mean and standard deviation of the finite pixels of an image (0, 0 without any).
+std::pair<double, double> imageMoments(const Image<float>& I) {
+  double s = 0, ss = 0, n = 0;
+  for (int v = 0; v < I.height(); ++v) {
+    const float* row = &I(0, v);
+    for (int u = 0; u < I.width(); ++u)
+      if (std::isfinite(row[u])) {
+        s += row[u];
+        ss += static_cast<double>(row[u]) * row[u];
+        n += 1;
+      }
+  }
+  if (n < 2) return {0.0, 0.0};
+  const double m = s / n;
+  return {m, std::sqrt(std::max(0.0, ss / n - m * m))};
+}
+
+}  // namespace
+
+bool AlignmentProblem::exposureChanged() const {
+  // The whole images of the current level, not the residuals' positions: those are the
+  // reference's high-gradient pixels and, at the coarsest level, the current image's values
+  // next to them before the alignment, whose spread differs by 10 % on a rendered pair of equal
+  // exposure.
+  const auto [m1, s1] = imageMoments(ref_.intensity(level_));
+  const auto [m2, s2] = imageMoments(cur_.intensity(level_));
+  if (!(s1 > 1e-6 && s2 > 1e-6)) return std::abs(m2 - m1) >= opt_.brightness_auto_mean;
+  return std::abs(std::log(s2 / s1)) >= opt_.brightness_auto_gain || std::abs(m2 - m1) >= opt_.brightness_auto_mean;
 }
 
 bool AlignmentProblem::brightnessPlausible(const Eigen::Vector2d& ab) const {

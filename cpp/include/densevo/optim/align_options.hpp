@@ -23,9 +23,11 @@ Solver parseSolver(const std::string& s);
 enum class Brightness {
   None,    ///< r = I1 - I2(w(x)): the two images have the same exposure
   Affine,  ///< r = (a I1 + b) - I2(w(x)), gain a and offset b estimated with the motion
+  Auto,    ///< Affine on the pairs whose image moments show an exposure change
+           ///< (AlignOptions::brightness_auto_gain, brightness_auto_mean), None on the others
 };
 const char* toString(Brightness b);
-/// "none" or "affine"; throws std::invalid_argument.
+/// "none", "affine" or "auto"; throws std::invalid_argument.
 Brightness parseBrightness(const std::string& s);
 
 /// What became of the brightness estimate of an alignment (AlignResult::brightness).
@@ -36,6 +38,8 @@ enum class BrightnessStatus {
                    ///< uniform): dropped, the motion estimated with gain 1, offset 0
   OutOfRange,      ///< a step left the plausible range (AlignOptions::brightness_max_gain, |b| < 1):
                    ///< dropped, the motion estimated with gain 1, offset 0
+  Unchanged,       ///< Brightness::Auto: the moments showed no exposure change, so the model was
+                   ///< not used: the motion estimated with gain 1, offset 0, as with None
 };
 const char* toString(BrightnessStatus s);
 
@@ -100,11 +104,18 @@ struct AlignOptions {
   /// Brightness model of the photometric term: with Affine, a gain a and an offset b of the
   /// current image against the reference one, estimated with the motion in the same
   /// Gauss-Newton/LM iterations (the 2x2 block eliminated by its Schur complement), coarse to
-  /// fine from (1, 0). Not used by the joint photometric + depth term (status Off).
+  /// fine from (1, 0). Auto uses it only on the pairs whose exposure changed. Not used by the
+  /// joint photometric + depth term (status Off).
   Brightness brightness = Brightness::None;
   /// Plausible range of the gain between the two frames, [1 / max, max] (> 1); a step that leaves
   /// it (or |offset| >= 1) drops the estimate (BrightnessStatus::OutOfRange).
   double brightness_max_gain = 2.0;
+  /// Brightness::Auto uses the model on a pair when the two whole images of the coarsest level
+  /// used differ in standard deviation by a factor of at least exp(brightness_auto_gain) or in
+  /// mean by at least brightness_auto_mean (intensities in [0, 1]); both >= 0. 0 opens the gate
+  /// for every pair (Affine); a large value closes it (None).
+  double brightness_auto_gain = 0.03;
+  double brightness_auto_mean = 0.02;
   // Geometric term.
   /// Relative weight of the depth residual; 0 = photometric only. The term is dropped for the
   /// rest of an alignment when its residual scale falls below 0.1 mm: both frames then carry

@@ -145,7 +145,13 @@ class AlignmentProblem {
   /// estimate from misaligned images shrinks the gain towards 0 by their lack of correlation.)
   /// Returns false, changing nothing, without residuals or contrast; moments that match only
   /// with an implausible gain or offset drop the brightness (OutOfRange) and return false.
+  /// With Brightness::Auto, a pair whose exposure did not change (exposureChanged) drops the
+  /// model instead (Unchanged) and returns false.
   bool matchBrightnessMoments();
+  /// Brightness::Auto's test: whether the means or standard deviations of the two images at the
+  /// current level (every pixel) differ by brightness_auto_mean, or by a factor exp(+-
+  /// brightness_auto_gain).
+  bool exposureChanged() const;
   /// Whether (gain, offset) lies in the plausible range (brightness_max_gain, |offset| < 1).
   bool brightnessPlausible(const Eigen::Vector2d& gain_offset) const;
   /// Stops estimating the brightness for the rest of the alignment, with gain 1, offset 0 from
