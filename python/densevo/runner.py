@@ -103,11 +103,12 @@ class SequenceRun:
         )
 
 
-def _load(sequence: TumSequence, odometry: Odometry, index: int) -> RgbdFrame:
-    """Read and build frame ``index``; any problem becomes an :class:`InputError` naming it."""
+def load_frame(sequence: TumSequence, maker: Any, index: int) -> RgbdFrame:
+    """Read frame ``index`` and build it with ``maker.make_frame`` (an :class:`Odometry` or a
+    :class:`densevo.Slam`); any problem becomes an :class:`InputError` naming the frame."""
     rgb, depth = sequence.read_frame(index)
     try:
-        return odometry.make_frame(rgb, depth)
+        return maker.make_frame(rgb, depth)
     except ValueError as exc:
         raise InputError(f"frame {index} ({sequence.rgb_paths[index]}): {exc}") from None
 
@@ -168,8 +169,8 @@ def run_sequence(
         lost = odometry.lost_position(results)
         lost_frame = None
         if lost is not None and 0 <= int(results[lost].index) < len(sequence):
-            lost_frame = _load(sequence, odometry, int(results[lost].index))
-        odometry.restore(results, _load(sequence, odometry, ref_index), lost_frame)
+            lost_frame = load_frame(sequence, odometry, int(results[lost].index))
+        odometry.restore(results, load_frame(sequence, odometry, ref_index), lost_frame)
         start = int(results[-1].index) + 1
 
     indices = range(start, total)
@@ -186,7 +187,7 @@ def run_sequence(
             warnings.warn(f"skipping frame {index}: {message}", FrameSkippedWarning, stacklevel=3)
 
     t0 = time.perf_counter()
-    frames = _prefetched(sequence, odometry, indices, prefetch)
+    frames = prefetched_frames(sequence, odometry, indices, prefetch)
     try:
         for index, frame, error in frames:
             if should_stop is not None and should_stop():
@@ -213,14 +214,15 @@ def run_sequence(
     )
 
 
-def _prefetched(sequence: TumSequence, odometry: Odometry, indices: range, prefetch: int):
-    """Yield ``(index, frame or None, InputError or None)`` in order, with up to ``prefetch``
-    frames being read ahead by one worker thread. Closing the generator cancels the frames not
-    yet started and waits for the one being read."""
+def prefetched_frames(sequence: TumSequence, maker: Any, indices: range, prefetch: int):
+    """Yield ``(index, frame or None, InputError or None)`` in order, the frames built by
+    :func:`load_frame` with ``maker``, up to ``prefetch`` of them being read ahead by one worker
+    thread (0: read in the calling thread). Closing the generator cancels the frames not yet
+    started and waits for the one being read."""
     if prefetch == 0:
         for index in indices:
             try:
-                yield index, _load(sequence, odometry, index), None
+                yield index, load_frame(sequence, maker, index), None
             except InputError as exc:
                 yield index, None, exc
         return
@@ -231,7 +233,7 @@ def _prefetched(sequence: TumSequence, odometry: Odometry, indices: range, prefe
     def submit_next() -> None:
         index = next(source, None)
         if index is not None:
-            pending.append((index, pool.submit(_load, sequence, odometry, index)))
+            pending.append((index, pool.submit(load_frame, sequence, maker, index)))
 
     try:
         for _ in range(prefetch):

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import time
-from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, List, Optional, Tuple, Union
 
 import numpy as np
 
-from .._core import PinholeCamera, RgbdFrame
+from .._core import PinholeCamera
 from ..errors import InputError
 from ..io import CameraSpec, Trajectory, TumSequence
 from ..odometry import FrameResult
+from ..runner import prefetched_frames
 from .system import Slam, SlamOptions
 
 __all__ = ["SlamRun", "run_slam"]
@@ -76,14 +75,6 @@ class SlamRun:
                           np.stack([r.T_world_cam for r in self.results]))
 
 
-def _load(sequence: TumSequence, slam: Slam, index: int) -> RgbdFrame:
-    rgb, depth = sequence.read_frame(index)
-    try:
-        return slam.make_frame(rgb, depth)
-    except ValueError as exc:
-        raise InputError(f"frame {index} ({sequence.rgb_paths[index]}): {exc}") from None
-
-
 def run_slam(
     sequence: TumSequence,
     options: Optional[SlamOptions] = None,
@@ -114,33 +105,19 @@ def run_slam(
     wall0 = 0.0
     next_index = 0
     interrupted = False
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="densevo-prefetch")
-    pending: deque = deque()
-    source = iter(range(total))
-
-    def submit_next() -> None:
-        index = next(source, None)
-        if index is not None:
-            pending.append((index, pool.submit(_load, sequence, slam, index)))
-
     t0 = time.perf_counter()
+    frames = prefetched_frames(sequence, slam, range(total), max(1, int(prefetch)))
     try:
-        for _ in range(max(1, int(prefetch))):
-            submit_next()
-        while pending:
+        for index, frame, error in frames:
             if should_stop is not None and should_stop():
                 interrupted = True
                 break
-            index, future = pending.popleft()
-            submit_next()
-            try:
-                frame = future.result()
-            except InputError as exc:
+            if error is not None:
                 if slam.frames == 0:
-                    raise
-                skipped.append((index, str(exc)))
+                    raise error
+                skipped.append((index, str(error)))
                 if on_skip is not None:
-                    on_skip(index, str(exc))
+                    on_skip(index, str(error))
                 next_index = index + 1
                 continue
             if realtime:
@@ -167,9 +144,7 @@ def run_slam(
         slam.close()
         raise
     finally:
-        for _, future in pending:
-            future.cancel()
-        pool.shutdown(wait=True)
+        frames.close()
     t1 = time.perf_counter()
     slam.optimize(final=not interrupted)
     return SlamRun(slam, slam.results(), tracked, skipped, total, next_index, interrupted,
