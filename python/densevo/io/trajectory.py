@@ -22,6 +22,7 @@ from typing import IO, Optional, Sequence
 
 import numpy as np
 
+from .._closing import Closing
 from ..errors import InputError
 from ._text import PathLike, iter_records, parse_float
 
@@ -282,7 +283,7 @@ def write_trajectory(path: PathLike, traj: Trajectory) -> None:
         raise InputError(f"cannot write trajectory file {p}: {exc.strerror or exc}") from None
 
 
-class TrajectoryWriter:
+class TrajectoryWriter(Closing):
     """Write poses to a TUM trajectory file one at a time, as they are estimated.
 
     Each :meth:`write` appends one complete line and flushes it, so a run that is interrupted
@@ -319,17 +320,3 @@ class TrajectoryWriter:
         if self._file is not None:
             self._file.close()
             self._file = None
-
-    def __enter__(self) -> "TrajectoryWriter":
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        # Guarantees the descriptor is released if the caller forgot close(); lines are already
-        # flushed, so nothing is lost either way.
-        try:
-            self.close()
-        except Exception:
-            pass

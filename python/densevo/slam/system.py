@@ -32,6 +32,7 @@ from typing import Any, Deque, Dict, List, Mapping, Optional, Set, Tuple, Union
 
 import numpy as np
 
+from .._closing import Closing
 from .._core import PinholeCamera, RgbdFrame
 from ..errors import InputError
 from ..io import CameraSpec, Trajectory
@@ -238,7 +239,7 @@ class BackendStats:
         return self.lag_sum / self.lag_samples if self.lag_samples else 0.0
 
 
-class Slam:
+class Slam(Closing):
     """Keyframe-based dense RGB-D SLAM (see the module docstring).
 
     ``Slam(camera, options=None, initial_pose=None)``; feed frames in time order with
@@ -520,18 +521,6 @@ class Slam:
         if self._worker is not None:
             self._worker.close()
             self._worker = None
-
-    def __enter__(self) -> "Slam":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:
-            pass
 
     # -- final optimisation ----------------------------------------------------------------------
 

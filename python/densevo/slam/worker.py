@@ -25,6 +25,7 @@ import threading
 from pathlib import Path
 from typing import BinaryIO, Iterable, Optional
 
+from .._closing import Closing
 from .graph import Edge, Keyframe
 
 __all__ = ["OptimizerProcess", "WorkerError"]
@@ -64,7 +65,7 @@ def _receive(stream: BinaryIO) -> Optional[object]:
     return pickle.loads(data)
 
 
-class OptimizerProcess:
+class OptimizerProcess(Closing):
     """A child process that runs :func:`~densevo.slam.optimizer.optimize_poses`.
 
     ``nice``: added to the child's scheduling niceness (Unix; 0 leaves it). One request at a
@@ -123,12 +124,6 @@ class OptimizerProcess:
             proc.kill()
             proc.wait()
         proc.stdout.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:
-            pass
 
 
 def _serve(stdin: BinaryIO, stdout: BinaryIO) -> int:
