@@ -21,6 +21,7 @@ from densevo.batch.summary import write_summary
 from densevo.cli import main
 
 FRAMES = 8
+pytestmark = pytest.mark.usefixtures("in_tmp")
 
 
 @pytest.fixture(scope="module")
@@ -32,11 +33,6 @@ def sequences(tmp_path_factory) -> Path:
         synth.write_sequence(root / name, frames=FRAMES, motion="slow", width=160, height=120,
                              seed=seed, supersample=1)
     return root
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
 
 
 def serial_run(seq: Path, out: Path, config: dict, *extra) -> bytes:

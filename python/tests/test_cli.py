@@ -17,6 +17,7 @@ import pytest
 import densevo
 from densevo.cli import main
 from densevo.io import load_sequence, read_trajectory
+from helpers import assert_one_line_error, cli, write_room
 
 REPO = Path(__file__).resolve().parents[2]
 FR1_DIR = REPO.parent / "shared" / "data" / "tum_fr1_xyz_first37"
@@ -24,35 +25,13 @@ FRAMES = 20
 PACKAGE_PARENT = str(Path(densevo.__file__).resolve().parents[1])
 
 
+pytestmark = pytest.mark.usefixtures("in_tmp")
+
+
 @pytest.fixture(scope="module")
 def seq_dir(tmp_path_factory) -> Path:
     """20 frames at 320x240 of the synthetic room, with camera.txt and groundtruth.txt."""
-    synth = pytest.importorskip("densevo.synth")
-    out = tmp_path_factory.mktemp("cli") / "room"
-    synth.write_sequence(out, frames=FRAMES, motion="slow", width=320, height=240, seed=1)
-    return out
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    # Default outputs (e.g. ./<name>.densevo.txt, ./densevo_demo.png) land in tmp_path.
-    monkeypatch.chdir(tmp_path)
-
-
-def cli(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, err, expected_code=1, match=None):
-    assert code == expected_code, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("densevo: error: "), err
-    assert "Traceback" not in err
-    if match is not None:
-        assert match in lines[0], lines[0]
+    return write_room(tmp_path_factory, "cli", FRAMES, 320, 240, seed=1)
 
 
 def subprocess_env():
@@ -306,29 +285,30 @@ def case_eval_fractional_frames(seq, tmp):
     return ["eval", gt, gt, "--delta", "1.5", "--delta-unit", "f"], "whole number"
 
 
+def run_with_config(seq, tmp, text):
+    """``densevo run seq --config c.toml`` with ``text`` written to ``tmp/c.toml``."""
+    (tmp / "c.toml").write_text(text)
+    return ["run", seq, "--config", tmp / "c.toml"]
+
+
 def case_unknown_config_key(seq, tmp):
-    (tmp / "c.toml").write_text("levles = 3\n")
-    return ["run", seq, "--config", tmp / "c.toml"], "'levles' (did you mean 'levels'?)"
+    return run_with_config(seq, tmp, "levles = 3\n"), "'levles' (did you mean 'levels'?)"
 
 
 def case_bad_config_value(seq, tmp):
-    (tmp / "c.toml").write_text("[align]\nlevels = 0\n")
-    return ["run", seq, "--config", tmp / "c.toml"], "levels"
+    return run_with_config(seq, tmp, "[align]\nlevels = 0\n"), "levels"
 
 
 def case_bad_config_type(seq, tmp):
-    (tmp / "c.toml").write_text('levels = "four"\n')
-    return ["run", seq, "--config", tmp / "c.toml"], "levels"
+    return run_with_config(seq, tmp, 'levels = "four"\n'), "levels"
 
 
 def case_bad_odometry_value(seq, tmp):
-    (tmp / "c.toml").write_text('mode = "sliding"\n')
-    return ["run", seq, "--config", tmp / "c.toml"], "mode"
+    return run_with_config(seq, tmp, 'mode = "sliding"\n'), "mode"
 
 
 def case_invalid_toml(seq, tmp):
-    (tmp / "c.toml").write_text("levels = = 3\n")
-    return ["run", seq, "--config", tmp / "c.toml"], "invalid TOML"
+    return run_with_config(seq, tmp, "levels = = 3\n"), "invalid TOML"
 
 
 def case_missing_config(seq, tmp):

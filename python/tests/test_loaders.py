@@ -18,22 +18,18 @@ from densevo.io import load_sequence, read_depth, read_rgb, read_trajectory
 from densevo.io import loaders
 from densevo.io.loaders.frames import SEVEN_SCENES_CAMERA, FramesFolder
 from densevo.io.loaders.icl import IclSequence
+from helpers import write_room
 
 FRAMES = 12
+
+
+pytestmark = pytest.mark.usefixtures("in_tmp")
 
 
 @pytest.fixture(scope="module")
 def room(tmp_path_factory) -> Path:
     """12 rendered frames at 320x240 in TUM layout, with camera.txt and groundtruth.txt."""
-    synth = pytest.importorskip("densevo.synth")
-    out = tmp_path_factory.mktemp("loaders") / "room"
-    synth.write_sequence(out, frames=FRAMES, motion="slow", width=320, height=240, seed=3)
-    return out
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
+    return write_room(tmp_path_factory, "loaders", FRAMES, 320, 240, seed=3)
 
 
 def save_png(array: np.ndarray, path: Path) -> None:

@@ -24,6 +24,7 @@ from densevo.odometry import (
     differential_entropy,
     run_sequence,
 )
+from helpers import write_room
 
 REPO = Path(__file__).resolve().parents[2]
 FR1_DIR = REPO.parent / "shared" / "data" / "tum_fr1_xyz_first37"
@@ -33,10 +34,7 @@ FRAMES = 20
 @pytest.fixture(scope="module")
 def synth_dir(tmp_path_factory) -> Path:
     """20 frames at 320x240 of the synthetic room (slow motion, with noise)."""
-    synth = pytest.importorskip("densevo.synth")
-    out = tmp_path_factory.mktemp("odometry") / "seq"
-    synth.write_sequence(out, frames=FRAMES, motion="slow", width=320, height=240, seed=3)
-    return out
+    return write_room(tmp_path_factory, "odometry", FRAMES, 320, 240, seed=3, folder="seq")
 
 
 @pytest.fixture(scope="module")

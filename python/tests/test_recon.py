@@ -15,34 +15,22 @@ import numpy as np
 import pytest
 
 import densevo
-from densevo.cli import main
 from densevo.io import CAMERA_PRESETS, CameraSpec, Trajectory, load_sequence, read_trajectory
 from densevo.recon.frames import FrameUndistorter
 from densevo.recon.tsdf import FusionOptions, poses_for_frames
+from helpers import cli, write_room
 
 FRAMES = 12
 SEED = 3
 
 
+pytestmark = pytest.mark.usefixtures("in_tmp")
+
+
 @pytest.fixture(scope="module")
 def seq_dir(tmp_path_factory) -> Path:
     """12 frames at 320x240 of the synthetic room (noisy depth), with groundtruth.txt."""
-    from densevo import synth
-
-    out = tmp_path_factory.mktemp("recon") / "room"
-    synth.write_sequence(out, frames=FRAMES, motion="slow", width=320, height=240, seed=SEED)
-    return out
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-
-
-def cli(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
+    return write_room(tmp_path_factory, "recon", FRAMES, 320, 240, seed=SEED)
 
 
 def surface_distances(points: np.ndarray, T_scene_map: np.ndarray = np.eye(4)) -> np.ndarray:

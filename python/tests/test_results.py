@@ -16,25 +16,16 @@ from densevo.cli.progress import Progress
 from densevo.cli.results import dump_toml, new_results_folder
 from densevo.io import read_trajectory
 from densevo.odometry import OdometryOptions
+from helpers import cli as run
+from helpers import write_room
+
+
+pytestmark = pytest.mark.usefixtures("in_tmp")
 
 
 @pytest.fixture(scope="module")
 def seq_dir(tmp_path_factory) -> Path:
-    synth = pytest.importorskip("densevo.synth")
-    out = tmp_path_factory.mktemp("results") / "room"
-    synth.write_sequence(out, frames=6, motion="slow", width=160, height=120, seed=2)
-    return out
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-
-
-def run(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
+    return write_room(tmp_path_factory, "results", 6, 160, 120, seed=2)
 
 
 def test_results_folder_holds_every_output_and_latest_follows(seq_dir, tmp_path, capsys):

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from densevo import se3_exp
-from densevo.cli import main
 from densevo.io import load_sequence, read_trajectory
 from densevo.odometry import Odometry, OdometryOptions
 from densevo.slam import Edge, PoseGraph, SlamOptions, format_g2o, read_g2o, write_g2o
 from densevo.slam.graph import distance_angle, relative
+from helpers import assert_one_line_error, cli
 
 gtsam = pytest.importorskip("gtsam", reason="SLAM needs the optional extra densevo[slam] (gtsam)")
 
@@ -26,6 +26,7 @@ from densevo.slam.optimizer import optimize_poses  # noqa: E402
 from densevo.slam.runner import run_slam  # noqa: E402
 
 LOOP_FRAMES = 120
+pytestmark = pytest.mark.usefixtures("in_tmp")
 
 
 def _random_pose(rng, scale=1.0):
@@ -353,24 +354,6 @@ def test_slam_api_tracks_arrays(loop_dir):
 # the command line
 
 
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-
-
-def cli(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, err, match):
-    assert code == 1, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("densevo: error: "), err
-    assert match in lines[0], lines[0]
-
-
 def test_cli_slam_writes_trajectory_frames_and_graph(loop_dir, tmp_path, capsys):
     out = tmp_path / "loop.txt"
     code, stdout, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", out,
@@ -422,12 +405,12 @@ def test_cli_slam_unwritable_graph_fails_before_tracking(loop_dir, tmp_path, cap
     out.write_text("# an earlier trajectory\n")
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", out,
                        "--graph", tmp_path / "missing" / "g.g2o")
-    assert_one_line_error(code, err, "cannot write graph file")
+    assert_one_line_error(code, err, match="cannot write graph file")
     assert out.read_text() == "# an earlier trajectory\n"
     (tmp_path / "adir").mkdir()
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", out,
                        "--graph", tmp_path / "adir")
-    assert_one_line_error(code, err, "it is a folder")
+    assert_one_line_error(code, err, match="it is a folder")
 
 
 def test_cli_slam_graph_write_failure_keeps_the_trajectory(loop_dir, tmp_path, capsys,
@@ -440,14 +423,14 @@ def test_cli_slam_graph_write_failure_keeps_the_trajectory(loop_dir, tmp_path, c
     monkeypatch.setattr(dslam, "write_g2o", fail)
     out = tmp_path / "t.txt"
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", out, "--max-frames", 8)
-    assert_one_line_error(code, err, "the trajectory is written")
+    assert_one_line_error(code, err, match="the trajectory is written")
     assert len(read_trajectory(out)) == 8
 
 
 def test_cli_slam_resume_refuses_in_one_line(loop_dir, tmp_path, capsys):
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", tmp_path / "r.txt",
                        "--resume")
-    assert_one_line_error(code, err, "cannot resume a --mode slam run")
+    assert_one_line_error(code, err, match="cannot resume a --mode slam run")
 
 
 def test_cli_slam_interrupted_leaves_valid_files(loop_dir, tmp_path, capsys, monkeypatch):
@@ -485,7 +468,7 @@ def test_cli_slam_without_gtsam_names_the_extra(loop_dir, tmp_path, capsys, monk
 
     monkeypatch.setattr(builtins, "__import__", no_gtsam)
     code, _, err = cli(capsys, "run", loop_dir, "--mode", "slam", "-o", tmp_path / "x.txt")
-    assert_one_line_error(code, err, "pip install 'densevo[slam]'")
+    assert_one_line_error(code, err, match="pip install 'densevo[slam]'")
 
 
 FR1_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "tum_fr1_xyz_first37"

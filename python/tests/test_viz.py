@@ -10,31 +10,19 @@ import numpy as np
 import pytest
 
 import densevo
-from densevo.cli import main
 from densevo.io import read_trajectory
 from densevo.viz.residuals import photometric_residuals, student_t_scale, student_t_weights
+from helpers import cli, write_room
 
 FRAMES = 8
 
 
+pytestmark = pytest.mark.usefixtures("in_tmp")
+
+
 @pytest.fixture(scope="module")
 def seq_dir(tmp_path_factory) -> Path:
-    from densevo import synth
-
-    out = tmp_path_factory.mktemp("viz") / "room"
-    synth.write_sequence(out, frames=FRAMES, motion="slow", width=160, height=120, seed=2)
-    return out
-
-
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-
-
-def cli(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
+    return write_room(tmp_path_factory, "viz", FRAMES, 160, 120, seed=2)
 
 
 def chunks_of(path: Path):
