@@ -664,6 +664,29 @@ def _best_peer_text(r: dict) -> str:
     return f"{_mm(r['best_peer_ate_m'])} ({peers.label(r['best_peer'])})"
 
 
+def _count(rows: List[dict], key: str) -> tuple:
+    """``(passed, judged)``: rows whose ``key`` is true, among the rows that have it."""
+    have = [r for r in rows if key in r]
+    return sum(1 for r in have if r[key]), len(have)
+
+
+def _speed_header(method: str, ref: str, limit: str) -> str:
+    """The header cells up to ATE of the tables of targets (a) and (b)."""
+    return (f"| sequence | {peers.label(method)} ms (CPU) | {peers.label(ref)} ms (CPU) "
+            f"| ratio wall | ratio CPU | <= {limit} wall / CPU | ATE ")
+
+
+def _speed_cells(r: dict) -> str:
+    """The cells up to ATE of a row of the tables of targets (a) and (b): the method's and the
+    reference's time per frame, their ratios with verdicts, the method's ATE."""
+    same = r.get("same_run", True)
+    return (f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
+            f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
+            f"| {_fmt(r.get('ratio_wall'), 3)} | {_fmt(r.get('ratio_cpu'), 3)} "
+            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
+            f"| {_mm(r.get('ate_m'))} ")
+
+
 def _alone(data: dict) -> List[str]:
     """Methods whose 1-thread jobs ran alone in every run of ``data`` (not beside another job)."""
     runs = data.get("runs") or [data]
@@ -685,32 +708,21 @@ def _targets(data: dict) -> str:
                    + " ran alone, one at a time; the other 1-thread jobs ran "
                    "two at a time (`--jobs`).\n")
 
-    def count(rows, key):
-        have = [r for r in rows if key in r]
-        return sum(1 for r in have if r[key]), len(have)
-
     # (a)
     out.append(f"**(a) Full resolution, 1 thread:** {peers.label(dv0)} at most 1/3 of "
                f"{peers.label(ref)}'s time per frame, with an ATE no worse than the best peer "
                "row (any OpenCV or Open3D row) on every sequence.\n")
-    out.append(f"| sequence | {peers.label(dv0)} ms (CPU) | {peers.label(ref)} ms (CPU) "
-               "| ratio wall | ratio CPU | <= 1/3 wall / CPU | ATE | best peer ATE "
-               "| ATE <= best peer | best densevo row |")
+    out.append(_speed_header(dv0, ref, "1/3")
+               + "| best peer ATE | ATE <= best peer | best densevo row |")
     out.append("|---|---:|---:|---:|---:|---|---:|---:|---|---|")
     for r in t["l0"]:
-        same = r.get("same_run", True)
         best_dv = (f"{peers.label(r['best_densevo'])} ({_mm(r['best_densevo_ate_m'])})"
                    if "best_densevo" in r else "-")
-        best_peer = _best_peer_text(r)
-        out.append(
-            f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
-            f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
-            f"| {_fmt(r.get('ratio_wall'), 3)} | {_fmt(r.get('ratio_cpu'), 3)} "
-            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
-            f"| {_mm(r.get('ate_m'))} | {best_peer} | {_verdict(r.get('ate_ok'))} | {best_dv} |")
-    pw, nw = count(t["l0"], "pass_wall")
-    pc, nc = count(t["l0"], "pass_cpu")
-    pa, na = count(t["l0"], "ate_ok")
+        out.append(_speed_cells(r) + f"| {_best_peer_text(r)} | {_verdict(r.get('ate_ok'))} "
+                   f"| {best_dv} |")
+    pw, nw = _count(t["l0"], "pass_wall")
+    pc, nc = _count(t["l0"], "pass_cpu")
+    pa, na = _count(t["l0"], "ate_ok")
     out.append("")
     out.append(f"Time ratio <= 1/3 on {pw} of {nw} sequences by wall time and {pc} of {nc} by "
                f"CPU time; ATE no worse than the best peer on {pa} of {na}."
@@ -719,21 +731,14 @@ def _targets(data: dict) -> str:
     out.append("")
     out.append(f"**(b) Half resolution, 1 thread:** {peers.label(dv1)} (`finest_level=1`) at "
                f"most 1/8 of {peers.label(ref)}'s time per frame; accuracy beside it.\n")
-    out.append(f"| sequence | {peers.label(dv1)} ms (CPU) | {peers.label(ref)} ms (CPU) "
-               "| ratio wall | ratio CPU | <= 1/8 wall / CPU | ATE | level 0 ATE | best peer ATE |")
+    out.append(_speed_header(dv1, ref, "1/8") + "| level 0 ATE | best peer ATE |")
     out.append("|---|---:|---:|---:|---:|---|---:|---:|---:|")
     l0_ate = {r["sequence"]: r.get("ate_m") for r in t["l0"]}
     for r in t["l1"]:
-        same = r.get("same_run", True)
-        best_peer = _best_peer_text(r)
-        out.append(
-            f"| `{r['sequence']}` | {_ms_pair(r.get('wall_ms'), r.get('cpu_ms'))} "
-            f"| {_ms_pair(r.get('ref_wall_ms'), r.get('ref_cpu_ms'))} "
-            f"| {_fmt(r.get('ratio_wall'), 3)} | {_fmt(r.get('ratio_cpu'), 3)} "
-            f"| {_verdict(r.get('pass_wall'), same)} / {_verdict(r.get('pass_cpu'), same)} "
-            f"| {_mm(r.get('ate_m'))} | {_mm(l0_ate.get(r['sequence']))} | {best_peer} |")
-    pw, nw = count(t["l1"], "pass_wall")
-    pc, nc = count(t["l1"], "pass_cpu")
+        out.append(_speed_cells(r) + f"| {_mm(l0_ate.get(r['sequence']))} "
+                   f"| {_best_peer_text(r)} |")
+    pw, nw = _count(t["l1"], "pass_wall")
+    pc, nc = _count(t["l1"], "pass_cpu")
     out.append("")
     out.append(f"Time ratio <= 1/8 on {pw} of {nw} sequences by wall time and {pc} of {nc} by "
                "CPU time." + _missing_text(t["l1"], len(data["sequences"])))
@@ -769,7 +774,7 @@ def _targets(data: dict) -> str:
                    f"| {_fmt(r['il_speedup'], 2)} | {each} | {_verdict(r.get('il_pass'))} "
                    f"| {'-' if diff is None else f'{diff:.1e}'} "
                    f"| {_fmt(r.get('il_cores_busy'), 2)} |")
-    pi, ni = count(t["threads"], "il_pass")
+    pi, ni = _count(t["threads"], "il_pass")
     out.append("")
     out.append(f"Speed-up >= {TARGET_SPEEDUP:g}, interleaved, on **{pi} of {ni}** sequences."
                + _missing_text(t["threads"], len(data["sequences"])))
@@ -803,9 +808,9 @@ def _targets(data: dict) -> str:
                    f"| {_fmt(r.get('speedup'), 2)} / {_fmt(r.get('speedup_cpu'), 2)} "
                    f"| {_verdict(r.get('pass'), same)} / {_verdict(r.get('pass_cpu'), same)} "
                    f"| {_fmt(r.get('cores_busy'), 2)} |")
-    pa, na = count(t["threads"], "pass_alone")
-    ps, ns = count(t["threads"], "pass")
-    pc, nc = count(t["threads"], "pass_cpu")
+    pa, na = _count(t["threads"], "pass_alone")
+    ps, ns = _count(t["threads"], "pass")
+    pc, nc = _count(t["threads"], "pass_cpu")
     out.append("")
     out.append(f"Separate jobs: speed-up >= {TARGET_SPEEDUP:g} against the 1-thread job run "
                f"alone on {pa} of {na} sequences; against the 1-thread phase on {ps} of {ns} by "
@@ -879,12 +884,8 @@ def _default_section(rows: List[dict], total: int) -> List[str]:
             f"| {_mm(r.get('ate_m'))} | {failed} | {target} "
             f"| {_verdict(all(met)) if met else '-'} |")
 
-    def count(key):
-        have = [r for r in rows if key in r]
-        return sum(1 for r in have if r[key]), len(have)
-
-    pw, nw = count("pass_wall")
-    p1, n1 = count("l1_pass_wall")
+    pw, nw = _count(rows, "pass_wall")
+    p1, n1 = _count(rows, "l1_pass_wall")
     acc = [r for r in rows if "ate_ok" in r or "failed_ok" in r]
     pa = sum(1 for r in acc if all(r.get(k, True) for k in ("ate_ok", "failed_ok")))
     out.append("")

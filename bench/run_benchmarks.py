@@ -507,18 +507,19 @@ def _metrics(job_result: dict, groundtruth) -> dict:
         out["ate_max_m"] = float(a.max)
     except Exception as exc:
         out["ate_error"] = str(exc)
-    try:
-        r = dv_eval.rpe(groundtruth, est, delta=1.0, delta_unit="seconds")
-        out["rpe_1s_trans_m_per_s"] = float(r.translation_drift.rmse)
-        out["rpe_1s_rot_deg_per_s"] = float(r.rotation_drift.rmse)
-    except Exception as exc:
-        out["rpe_1s_error"] = str(exc)
-    try:
-        r = dv_eval.rpe(groundtruth, est, delta=1, delta_unit="frames")
-        out["rpe_frame_trans_m"] = float(r.translation.rmse)
-        out["rpe_frame_rot_deg"] = float(r.rotation.rmse)
-    except Exception as exc:
-        out["rpe_frame_error"] = str(exc)
+    # RPE over 1 s (as drift per second) and between consecutive frames: (delta, unit), the
+    # key of its error, and (key, attribute of the RPE result) of each RMSE kept.
+    rpes = (((1.0, "seconds"), "rpe_1s_error", ("rpe_1s_trans_m_per_s", "translation_drift"),
+             ("rpe_1s_rot_deg_per_s", "rotation_drift")),
+            ((1, "frames"), "rpe_frame_error", ("rpe_frame_trans_m", "translation"),
+             ("rpe_frame_rot_deg", "rotation")))
+    for (delta, unit), error_key, *values in rpes:
+        try:
+            r = dv_eval.rpe(groundtruth, est, delta=delta, delta_unit=unit)
+            for key, attribute in values:
+                out[key] = float(getattr(r, attribute).rmse)
+        except Exception as exc:
+            out[error_key] = str(exc)
     return out
 
 
