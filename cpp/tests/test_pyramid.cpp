@@ -185,16 +185,8 @@ TEST(Pyramid, BinomialSmoothingKernel) {
 
 namespace {
 
-template <class T>
-bool bitIdentical(const Image<T>& a, const Image<T>& b) {
-  return a.width() == b.width() && a.height() == b.height() &&
-         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
-}
-
-template <class V>
-bool bitIdenticalVec(const V& a, const V& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
-}
+using test::bitIdentical;
+using test::bitIdenticalVec;
 
 bool samePoints(const ReferencePoints& a, const ReferencePoints& b) {
   return bitIdenticalVec(a.x, b.x) && bitIdenticalVec(a.y, b.y) && bitIdenticalVec(a.z, b.z) &&

@@ -16,33 +16,8 @@ using Vector6d = Eigen::Matrix<double, 6, 1>;
 
 namespace {
 
-struct Pair {
-  PinholeCamera cam = test::testCamera(320, 240);
-  test::BoxScene scene;
-  std::unique_ptr<RgbdFrame> ref, cur;
-  SE3d T_cur_ref;
-  explicit Pair(double texture_scale = 1.0) {
-    scene.texture_scale = texture_scale;
-    Vector6d xi;
-    xi << 0.03, -0.02, 0.04, 0.01, -0.02, 0.015;
-    T_cur_ref = SE3d::exp(xi);
-    ref = test::renderFrame(scene, cam, SE3d());
-    cur = test::renderFrame(scene, cam, T_cur_ref.inverse());
-  }
-};
-
-LevelContext context(const Pair& p, int level, bool depth) {
-  LevelContext c;
-  c.ref = &p.ref->referencePoints(level, {0.01f, depth});
-  c.cur_intensity = &p.cur->intensityGradient(level);
-  c.cur_depth = &p.cur->depthGradient(level);
-  const PinholeCamera cam = p.cam.atLevel(level);
-  c.fx = static_cast<float>(cam.fx());
-  c.fy = static_cast<float>(cam.fy());
-  c.cx = static_cast<float>(cam.cx());
-  c.cy = static_cast<float>(cam.cy());
-  return c;
-}
+using test::FramePair;
+using test::levelContext;
 
 /// Residual of one point at T (NaN when invalid), in double around a float evaluation.
 double residualAt(const ResidualTerm& term, const LevelContext& c, std::size_t i, const SE3d& T, Eigen::Matrix<double, 1, 6>* J) {
@@ -60,9 +35,9 @@ double residualAt(const ResidualTerm& term, const LevelContext& c, std::size_t i
 /// uses a step that moves the warped pixel by about one pixel, the scale over which the
 /// central-difference image gradient is the slope of the image.
 void checkTerm(const ResidualTerm& term, bool depth, double tol) {
-  Pair p(0.5);
+  FramePair p(0.5);
   for (int level : {0, 1}) {
-    const LevelContext c = context(p, level, depth);
+    const LevelContext c = levelContext(p, level, depth);
     ASSERT_GT(c.ref->size(), 1000u);
     Eigen::MatrixXd A(0, 6), N(0, 6);
     int used = 0;
@@ -103,8 +78,8 @@ TEST(Residuals, DepthJacobianMatchesNumerical) { checkTerm(DepthResidual(), true
 
 TEST(Residuals, PhotometricValueIsTheLectureFormula) {
   // r = I1(x) - I2(pi(T Z(x) K^-1 x)), evaluated here independently with the image lookup.
-  Pair p;
-  const LevelContext c = context(p, 0, false);
+  FramePair p;
+  const LevelContext c = levelContext(p, 0, false);
   const ImageView<const float> I2 = p.cur->intensity(0).view();
   int checked = 0;
   for (std::size_t i = 0; i < c.ref->size(); i += 97) {
@@ -123,8 +98,8 @@ TEST(Residuals, PhotometricValueIsTheLectureFormula) {
 TEST(Residuals, ZeroAtTheTrueMotionUpToRendering) {
   // Real renders of the same scene: at the true motion the residuals are small (interpolation
   // and supersampling only), at a wrong motion they are not.
-  Pair p;
-  const LevelContext c = context(p, 1, true);
+  FramePair p;
+  const LevelContext c = levelContext(p, 1, true);
   auto rms = [&](const ResidualTerm& term, const SE3d& T) {
     ResidualBuffer buf;
     buf.reserve(c.ref->size());
@@ -141,8 +116,8 @@ TEST(Residuals, ZeroAtTheTrueMotionUpToRendering) {
 }
 
 TEST(Residuals, InvalidPointsAreDropped) {
-  Pair p;
-  LevelContext c = context(p, 1, true);
+  FramePair p;
+  LevelContext c = levelContext(p, 1, true);
   // Pointing the camera away: nothing projects into the image.
   Vector6d away;
   away << 0, 0, 0, 0, M_PI, 0;
@@ -201,14 +176,7 @@ double analyticResidual(const AnalyticPair& p, const ReferencePoints& pts, std::
 
 void checkAnalytic(const ResidualTerm& term, bool depth) {
   AnalyticPair p;
-  LevelContext c;
-  c.ref = &p.ref->referencePoints(0, {0.f, depth});  // every pixel with depth
-  c.cur_intensity = &p.cur->intensityGradient(0);
-  c.cur_depth = &p.cur->depthGradient(0);
-  c.fx = static_cast<float>(p.cam.fx());
-  c.fy = static_cast<float>(p.cam.fy());
-  c.cx = static_cast<float>(p.cam.cx());
-  c.cy = static_cast<float>(p.cam.cy());
+  const LevelContext c = levelContext(*p.ref, *p.cur, 0, {0.f, depth}, p.cam);  // every pixel with depth
   ASSERT_GT(c.ref->size(), 10000u);
   int used = 0;
   double worst = 0;

@@ -17,33 +17,9 @@ using Vector6d = Eigen::Matrix<double, 6, 1>;
 
 namespace {
 
-struct Pair {
-  PinholeCamera cam = test::testCamera(320, 240);
-  test::BoxScene scene;
-  std::unique_ptr<RgbdFrame> ref, cur;
-  SE3d T_cur_ref;
-  Pair() {
-    scene.texture_scale = 0.5;
-    Vector6d xi;
-    xi << 0.03, -0.02, 0.04, 0.01, -0.02, 0.015;
-    T_cur_ref = SE3d::exp(xi);
-    ref = test::renderFrame(scene, cam, SE3d());
-    cur = test::renderFrame(scene, cam, T_cur_ref.inverse());
-  }
-};
+using test::FramePair;
 
-LevelContext context(const Pair& p, int level) {
-  LevelContext c;
-  c.ref = &p.ref->referencePoints(level, {0.01f, false});
-  c.cur_intensity = &p.cur->intensityGradient(level);
-  c.cur_depth = &p.cur->depthGradient(level);
-  const PinholeCamera cam = p.cam.atLevel(level);
-  c.fx = static_cast<float>(cam.fx());
-  c.fy = static_cast<float>(cam.fy());
-  c.cx = static_cast<float>(cam.cx());
-  c.cy = static_cast<float>(cam.cy());
-  return c;
-}
+LevelContext context(const FramePair& p, int level) { return test::levelContext(p, level, false); }
 
 /// Both rows of point i at T (NaN when invalid), with their Jacobians.
 Eigen::Vector2d pairAt(const LevelContext& c, std::size_t i, const SE3d& T, Eigen::Matrix<double, 2, 6>* J) {
@@ -67,7 +43,7 @@ Eigen::Vector2d pairAt(const LevelContext& c, std::size_t i, const SE3d& T, Eige
 }  // namespace
 
 TEST(JointTerm, JacobiansOfBothRowsMatchNumerical) {
-  Pair p;
+  FramePair p(0.5);
   for (int level : {0, 1}) {
     const LevelContext c = context(p, level);
     ASSERT_GT(c.ref->size(), 1000u);
@@ -95,7 +71,7 @@ TEST(JointTerm, JacobiansOfBothRowsMatchNumerical) {
 }
 
 TEST(JointTerm, SingleRowEvaluateIsTheFirstRow) {
-  Pair p;
+  FramePair p(0.5);
   const LevelContext c = context(p, 1);
   const std::size_t n = c.ref->size();
   ResidualBuffer a, b0, b1;
@@ -292,7 +268,7 @@ TEST(JointTerm, BothRowsEnterTheNormalEquations) {
   // Away from the solution both rows carry information: the depth row has a scale and changes
   // the normal equations of the photometric row alone. (At convergence on this noise-free
   // rendering the depth residuals vanish below 0.1 mm, and the row is dropped.)
-  Pair p;
+  FramePair p(0.5);
   AlignOptions opt;
   opt.joint_depth = true;
   AlignmentProblem joint(*p.ref, *p.cur, opt);
@@ -315,7 +291,7 @@ TEST(JointTerm, BothRowsEnterTheNormalEquations) {
 }
 
 TEST(JointTerm, DepthPointsOptionAddsTheDepthTermsPoints) {
-  Pair p;
+  FramePair p(0.5);
   AlignOptions joint;
   joint.joint_depth = true;
   joint.joint_depth_points = true;

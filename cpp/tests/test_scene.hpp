@@ -2,17 +2,20 @@
 /// A small ray-cast scene for C++ tests: the inside of a box (five planes) with a smooth,
 /// band-limited procedural texture defined in world coordinates. Frames are rendered by
 /// intersecting each pixel's ray with the planes, not by warping an image, so alignment
-/// tests do not use the model under test to make their data.
+/// tests do not use the model under test to make their data. Also the helpers that several
+/// tests share: a rendered frame pair, the LevelContext of a level, bitwise comparisons.
 #pragma once
 
 #include "densevo/camera/pinhole.hpp"
 #include "densevo/image/image.hpp"
 #include "densevo/lie/se3.hpp"
 #include "densevo/odometry/frame.hpp"
+#include "densevo/optim/residuals.hpp"
 
 #include <Eigen/Core>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <random>
@@ -115,6 +118,58 @@ inline std::unique_ptr<RgbdFrame> renderFrame(const BoxScene& scene, const Pinho
   Image<float> I, Z;
   scene.render(cam, T_world_cam, I, Z, ss);
   return makeFrame(cam, I, Z);
+}
+
+/// The LevelContext of pyramid level `level` for a residual term aligning `cur` to `ref`: the
+/// reference points chosen by `selection`, the current frame's intensity and depth gradients and
+/// the intrinsics of `level_cam`, the camera of that level.
+inline LevelContext levelContext(const RgbdFrame& ref, const RgbdFrame& cur, int level,
+                                 const SelectionParams& selection, const PinholeCamera& level_cam) {
+  LevelContext c;
+  c.ref = &ref.referencePoints(level, selection);
+  c.cur_intensity = &cur.intensityGradient(level);
+  c.cur_depth = &cur.depthGradient(level);
+  c.fx = static_cast<float>(level_cam.fx());
+  c.fy = static_cast<float>(level_cam.fy());
+  c.cx = static_cast<float>(level_cam.cx());
+  c.cy = static_cast<float>(level_cam.cy());
+  return c;
+}
+
+/// Two frames of the box scene at 320x240: `ref` at the origin and `cur` moved by the inverse of
+/// a known T_cur_ref (a few cm and about a degree about each axis), the residual tests' data.
+struct FramePair {
+  PinholeCamera cam = testCamera(320, 240);
+  BoxScene scene;
+  std::unique_ptr<RgbdFrame> ref, cur;
+  SE3d T_cur_ref;
+  explicit FramePair(double texture_scale = 1.0) {
+    scene.texture_scale = texture_scale;
+    Eigen::Matrix<double, 6, 1> xi;
+    xi << 0.03, -0.02, 0.04, 0.01, -0.02, 0.015;
+    T_cur_ref = SE3d::exp(xi);
+    ref = renderFrame(scene, cam, SE3d());
+    cur = renderFrame(scene, cam, T_cur_ref.inverse());
+  }
+};
+
+/// The LevelContext of `level` of a FramePair (gradient threshold 0.01; `depth`: also the points
+/// the depth term uses).
+inline LevelContext levelContext(const FramePair& p, int level, bool depth) {
+  return levelContext(*p.ref, *p.cur, level, {0.01f, depth}, p.cam.atLevel(level));
+}
+
+/// Same size and the same bytes.
+template <class T>
+bool bitIdentical(const Image<T>& a, const Image<T>& b) {
+  return a.width() == b.width() && a.height() == b.height() &&
+         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+
+/// Same length and the same bytes (std::vector and the like).
+template <class V>
+bool bitIdenticalVec(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
 }
 
 }  // namespace test

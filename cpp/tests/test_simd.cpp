@@ -52,16 +52,8 @@ void setEnv(const char* name, const char* value) {
 #endif
 }
 
-template <class T>
-bool bitIdentical(const Image<T>& a, const Image<T>& b) {
-  return a.width() == b.width() && a.height() == b.height() &&
-         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
-}
-
-template <class V>
-bool bitIdenticalVec(const V& a, const V& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
-}
+using test::bitIdentical;
+using test::bitIdenticalVec;
 
 /// A distorted camera (Kinect-like coefficients), so that frames are undistorted through the map.
 PinholeCamera distortedCamera(int w, int h) {
@@ -126,13 +118,7 @@ struct EvaluatedLevel {
     const PinholeCamera cam = test::testCamera(320, 240);
     ref = rv.frame(cam);
     cur = cv.frame(cam);
-    c.ref = &ref->referencePoints(0, {0.01f, true});
-    c.cur_intensity = &cur->intensityGradient(0);
-    c.cur_depth = &cur->depthGradient(0);
-    c.fx = static_cast<float>(cam.fx());
-    c.fy = static_cast<float>(cam.fy());
-    c.cx = static_cast<float>(cam.cx());
-    c.cy = static_cast<float>(cam.cy());
+    c = test::levelContext(*ref, *cur, 0, {0.01f, true}, cam);
     const std::size_t n = c.ref->size();
     chunks.split(n);
     // Slightly off the true motion, so that the residuals are not all near zero.
@@ -342,14 +328,7 @@ TEST(Kernels, TexelLookupsAgreeToFloatRounding) {
   const SE3d T = kViewB.inverse() * kViewA;  // T_cur_ref
   for (bool depth : {false, true}) {
     SCOPED_TRACE(depth ? "depth" : "photometric");
-    LevelContext c;
-    c.ref = &ref->referencePoints(0, {0.01f, depth});
-    c.cur_intensity = &cur->intensityGradient(0);
-    c.cur_depth = &cur->depthGradient(0);
-    c.fx = static_cast<float>(cam.fx());
-    c.fy = static_cast<float>(cam.fy());
-    c.cx = static_cast<float>(cam.cx());
-    c.cy = static_cast<float>(cam.cy());
+    const LevelContext c = test::levelContext(*ref, *cur, 0, {0.01f, depth}, cam);
     const std::size_t n = c.ref->size();
     auto evaluate = [&] {
       ResidualBuffer buf;
