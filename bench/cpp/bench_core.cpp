@@ -4,6 +4,7 @@
 // or directly: bench_core [repetitions] [threads] [threshold|adaptive].
 #include "densevo/optim/align.hpp"
 
+#include "timing.hpp"
 #include "../../cpp/tests/test_scene.hpp"
 
 #include <algorithm>
@@ -13,18 +14,9 @@
 #include <vector>
 
 using namespace densevo;
-using Clock = std::chrono::steady_clock;
-
-namespace {
-
-double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
-
-}  // namespace
+using densevo::bench::Clock;
+using densevo::bench::median;
+using densevo::bench::ms;
 
 int main(int argc, char** argv) {
   const int reps = argc > 1 ? std::atoi(argv[1]) : 30;

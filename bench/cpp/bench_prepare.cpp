@@ -17,6 +17,8 @@
 #include <vector>
 
 using namespace densevo;
+using densevo::bench::rawColorInput;
+using densevo::bench::rawDepthInput;
 using densevo::bench::readCamera;
 using densevo::bench::readRaw;
 using Clock = std::chrono::steady_clock;
@@ -41,19 +43,8 @@ int main(int argc, char** argv) {
   const int W = cam.width(), H = cam.height();
   const auto rgb = readRaw<std::uint8_t>(dir + "/00.rgb", static_cast<std::size_t>(W) * H * 3);
   const auto raw_depth = readRaw<std::uint16_t>(dir + "/00.depth", static_cast<std::size_t>(W) * H);
-  ColorInput ci;
-  ci.data = rgb.data();
-  ci.width = W;
-  ci.height = H;
-  ci.channels = 3;
-  ci.row_stride = 3 * W;
-  ci.pixel_stride = 3;
-  DepthInput di;
-  di.data = raw_depth.data();
-  di.width = W;
-  di.height = H;
-  di.row_stride = 2 * W;
-  di.pixel_stride = 2;
+  const ColorInput ci = rawColorInput(rgb, W, H);
+  const DepthInput di = rawDepthInput(raw_depth, W, H);
   const float zmin = 0.f, zmax = 100.f;
 
   std::vector<simd::KernelSet> sets{simd::KernelSet::kGeneric};

@@ -3,6 +3,7 @@
 // median time per frame of frame preparation and alignment, iterations and points. Usage:
 //   bench_sequence DIR [frames] [threads] [finest_level] [min_gradient] [selection]
 #include "raw_frames.hpp"
+#include "timing.hpp"
 #include "densevo/optim/align.hpp"
 
 #include <algorithm>
@@ -15,17 +16,13 @@
 #include <vector>
 
 using namespace densevo;
+using densevo::bench::Clock;
+using densevo::bench::median;
+using densevo::bench::ms;
+using densevo::bench::rawColorInput;
+using densevo::bench::rawDepthInput;
 using densevo::bench::readCamera;
 using densevo::bench::readRaw;
-using Clock = std::chrono::steady_clock;
-
-namespace {
-double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
-}  // namespace
 
 int main(int argc, char** argv) {
   if (argc < 2) {
@@ -56,19 +53,8 @@ int main(int argc, char** argv) {
   for (int rep = 0; rep < 3; ++rep) {
     prev.reset();
     for (int i = 0; i < frames; ++i) {
-      ColorInput ci;
-      ci.data = rgb[i].data();
-      ci.width = W;
-      ci.height = H;
-      ci.channels = 3;
-      ci.row_stride = 3 * W;
-      ci.pixel_stride = 3;
-      DepthInput di;
-      di.data = depth[i].data();
-      di.width = W;
-      di.height = H;
-      di.row_stride = 2 * W;
-      di.pixel_stride = 2;
+      const ColorInput ci = rawColorInput(rgb[i], W, H);
+      const DepthInput di = rawDepthInput(depth[i], W, H);
       auto a = Clock::now();
       FrameOptions fo;
       fo.threads = opt.threads;  // frame preparation on as many threads as the alignment
