@@ -8,6 +8,8 @@
 #include "densevo/image/pyramid.hpp"
 #include "densevo/simd/dispatch.hpp"
 
+#include "../../cpp/tests/test_scene.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -17,8 +19,6 @@
 #include <vector>
 
 using namespace densevo;
-using densevo::bench::rawColorInput;
-using densevo::bench::rawDepthInput;
 using densevo::bench::readCamera;
 using densevo::bench::readRaw;
 using Clock = std::chrono::steady_clock;
@@ -43,8 +43,8 @@ int main(int argc, char** argv) {
   const int W = cam.width(), H = cam.height();
   const auto rgb = readRaw<std::uint8_t>(dir + "/00.rgb", static_cast<std::size_t>(W) * H * 3);
   const auto raw_depth = readRaw<std::uint16_t>(dir + "/00.depth", static_cast<std::size_t>(W) * H);
-  const ColorInput ci = rawColorInput(rgb, W, H);
-  const DepthInput di = rawDepthInput(raw_depth, W, H);
+  const ColorInput ci = test::packedColor(rgb.data(), W, H, 3);
+  const DepthInput di = test::packedDepth(raw_depth.data(), W, H);
   const float zmin = 0.f, zmax = 100.f;
 
   std::vector<simd::KernelSet> sets{simd::KernelSet::kGeneric};

@@ -6,6 +6,8 @@
 #include "timing.hpp"
 #include "densevo/optim/align.hpp"
 
+#include "../../cpp/tests/test_scene.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -19,8 +21,6 @@ using namespace densevo;
 using densevo::bench::Clock;
 using densevo::bench::median;
 using densevo::bench::ms;
-using densevo::bench::rawColorInput;
-using densevo::bench::rawDepthInput;
 using densevo::bench::readCamera;
 using densevo::bench::readRaw;
 
@@ -53,8 +53,8 @@ int main(int argc, char** argv) {
   for (int rep = 0; rep < 3; ++rep) {
     prev.reset();
     for (int i = 0; i < frames; ++i) {
-      const ColorInput ci = rawColorInput(rgb[i], W, H);
-      const DepthInput di = rawDepthInput(depth[i], W, H);
+      const ColorInput ci = test::packedColor(rgb[i].data(), W, H, 3);
+      const DepthInput di = test::packedDepth(depth[i].data(), W, H);
       auto a = Clock::now();
       FrameOptions fo;
       fo.threads = opt.threads;  // frame preparation on as many threads as the alignment

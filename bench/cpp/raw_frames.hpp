@@ -1,13 +1,12 @@
 // Readers of the raw frames written by bench/cpp/export_raw.py, shared by the bench programs:
 // DIR/NN.rgb (uint8 RGB), DIR/NN.depth (uint16, depth * 5000) and DIR/camera.txt
 // ("fx fy cx cy width height [k1 k2 p1 p2 k3]"). A file that cannot be read ends the program.
-// Also the views of such frames as the core's inputs.
+// test::packedColor and test::packedDepth (cpp/tests/test_scene.hpp) view the frames as the
+// core's inputs.
 #pragma once
 
 #include "densevo/camera/pinhole.hpp"
-#include "densevo/image/pyramid.hpp"
 
-#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -39,30 +38,6 @@ inline PinholeCamera readCamera(const std::string& dir) {
   double k[5];
   if (f >> k[0] >> k[1] >> k[2] >> k[3] >> k[4]) d = Distortion{k[0], k[1], k[2], k[3], k[4]};
   return PinholeCamera(fx, fy, cx, cy, w, h, d);
-}
-
-/// A raw RGB frame of width x height (rows packed) as the core's colour input.
-inline ColorInput rawColorInput(const std::vector<std::uint8_t>& rgb, int width, int height) {
-  ColorInput ci;
-  ci.data = rgb.data();
-  ci.width = width;
-  ci.height = height;
-  ci.channels = 3;
-  ci.row_stride = 3 * width;
-  ci.pixel_stride = 3;
-  return ci;
-}
-
-/// A raw depth frame of width x height (uint16, depth * 5000, rows packed) as the core's depth
-/// input.
-inline DepthInput rawDepthInput(const std::vector<std::uint16_t>& depth, int width, int height) {
-  DepthInput di;
-  di.data = depth.data();
-  di.width = width;
-  di.height = height;
-  di.row_stride = 2 * width;
-  di.pixel_stride = 2;
-  return di;
 }
 
 }  // namespace densevo::bench

@@ -218,25 +218,8 @@ struct RawFrame {
         depth[i] = hole || !std::isfinite(z) ? 0 : static_cast<std::uint16_t>(std::lround(5000.f * z));
       }
   }
-  ColorInput color() const {
-    ColorInput ci;
-    ci.data = rgb.data();
-    ci.width = w;
-    ci.height = h;
-    ci.channels = 3;
-    ci.row_stride = 3 * w;
-    ci.pixel_stride = 3;
-    return ci;
-  }
-  DepthInput depthInput() const {
-    DepthInput di;
-    di.data = depth.data();
-    di.width = w;
-    di.height = h;
-    di.row_stride = 2 * w;
-    di.pixel_stride = 2;
-    return di;
-  }
+  ColorInput color() const { return test::packedColor(rgb.data(), w, h, 3); }
+  DepthInput depthInput() const { return test::packedDepth(depth.data(), w, h); }
 };
 
 PinholeCamera distortedCamera(int w, int h) {

@@ -15,6 +15,7 @@
 #include <Eigen/Core>
 
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <memory>
@@ -90,6 +91,31 @@ struct BoxScene {
 inline PinholeCamera testCamera(int w = 160, int h = 120) {
   const double s = w / 640.0;
   return PinholeCamera(525.0 * s, 525.0 * s, (319.5 + 0.5) * s - 0.5, (239.5 + 0.5) * s - 0.5, w, h);
+}
+
+/// An 8-bit image of width x height with `channels` (1 gray, 3 RGB) interleaved channels and
+/// packed rows, as the core's colour input.
+inline ColorInput packedColor(const std::uint8_t* data, int width, int height, int channels) {
+  ColorInput ci;
+  ci.data = data;
+  ci.width = width;
+  ci.height = height;
+  ci.channels = channels;
+  ci.row_stride = channels * width;
+  ci.pixel_stride = channels;
+  return ci;
+}
+
+/// A uint16 depth image of width x height (depth * 5000) with packed rows, as the core's depth
+/// input.
+inline DepthInput packedDepth(const std::uint16_t* data, int width, int height) {
+  DepthInput di;
+  di.data = data;
+  di.width = width;
+  di.height = height;
+  di.row_stride = 2 * width;
+  di.pixel_stride = 2;
+  return di;
 }
 
 /// A frame from float intensity and depth images.

@@ -82,20 +82,8 @@ struct RawView {
       }
   }
   std::unique_ptr<RgbdFrame> frame(const PinholeCamera& cam, const FrameOptions& opt = FrameOptions()) const {
-    ColorInput ci;
-    ci.data = gray.data();
-    ci.width = w;
-    ci.height = h;
-    ci.channels = 1;
-    ci.row_stride = w;
-    ci.pixel_stride = 1;
-    DepthInput di;
-    di.data = depth.data();
-    di.width = w;
-    di.height = h;
-    di.row_stride = 2 * w;
-    di.pixel_stride = 2;
-    return std::make_unique<RgbdFrame>(cam, ci, di, opt);
+    return std::make_unique<RgbdFrame>(cam, test::packedColor(gray.data(), w, h, 1),
+                                       test::packedDepth(depth.data(), w, h), opt);
   }
 };
 
