@@ -311,18 +311,12 @@ TEST(Covariance, LeftIsTheAdjointTransportOfRight) {
 TEST(GeometricTerm, ADuplicatedDepthImageIsIgnoredNotTrusted) {
   // One depth image associated with two colour images (TUM lists made by nearest timestamp do
   // this): the depth residuals are all zero at the identity and would pin the estimate there.
-  const PinholeCamera cam = test::testCamera(320, 240);
-  test::BoxScene scene;
   const SE3d T_cur_ref = motion(0.01, -0.005, 0.008, 0.5, -0.8, 0.3);
-  Image<float> I0, Z0, I1, Z1;
-  scene.render(cam, SE3d(), I0, Z0, 3);
-  scene.render(cam, T_cur_ref.inverse(), I1, Z1, 3);
-  auto ref = test::makeFrame(cam, I0, Z0);
-  auto cur = test::makeFrame(cam, I1, Z0);  // the current colour with the reference's depth
+  const test::FramesSharingDepth frames(T_cur_ref);
   AlignOptions opt;
-  const AlignResult photo = align(*ref, *cur, opt);
+  const AlignResult photo = align(*frames.ref, *frames.cur, opt);
   opt.geometric_weight = 0.1;
-  const AlignResult geo = align(*ref, *cur, opt);
+  const AlignResult geo = align(*frames.ref, *frames.cur, opt);
   ASSERT_TRUE(photo.ok && geo.ok) << toString(geo.status);
   EXPECT_LT(errorOf(geo.T_cur_ref, T_cur_ref).trans_mm, 2.0);
   EXPECT_LT(errorOf(geo.T_cur_ref, photo.T_cur_ref).trans_mm, 0.5);

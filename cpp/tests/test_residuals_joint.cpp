@@ -234,19 +234,13 @@ TEST(JointTerm, AlignmentRecoversKnownMotion) {
 }
 
 TEST(JointTerm, ADuplicatedDepthImageIsIgnoredNotTrusted) {
-  const PinholeCamera cam = test::testCamera(320, 240);
-  test::BoxScene scene;
   Vector6d xi;
   xi << 0.01, -0.005, 0.008, 0.5 * M_PI / 180, -0.8 * M_PI / 180, 0.3 * M_PI / 180;
   const SE3d T_cur_ref = SE3d::exp(xi);
-  Image<float> I0, Z0, I1, Z1;
-  scene.render(cam, SE3d(), I0, Z0, 3);
-  scene.render(cam, T_cur_ref.inverse(), I1, Z1, 3);
-  auto ref = test::makeFrame(cam, I0, Z0);
-  auto cur = test::makeFrame(cam, I1, Z0);  // the current colour with the reference's depth
+  const test::FramesSharingDepth frames(T_cur_ref);
   AlignOptions opt;
   opt.joint_depth = true;
-  const AlignResult res = align(*ref, *cur, opt);
+  const AlignResult res = align(*frames.ref, *frames.cur, opt);
   ASSERT_TRUE(res.ok) << toString(res.status);
   const Vector6d e = (T_cur_ref.inverse() * res.T_cur_ref).log();
   EXPECT_LT(1000.0 * e.head<3>().norm(), 2.0);

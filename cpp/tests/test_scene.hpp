@@ -146,6 +146,35 @@ inline std::unique_ptr<RgbdFrame> renderFrame(const BoxScene& scene, const Pinho
   return makeFrame(cam, I, Z);
 }
 
+/// Two frames of the box scene at 320x240 that share one depth image, as TUM lists associated by
+/// nearest timestamp can pair them: `ref` at the origin, `cur` the colour seen by the camera
+/// moved by the inverse of T_cur_ref with `ref`'s depth. The depth residuals are all zero at the
+/// identity; a depth term that trusted them would pin the estimate there.
+struct FramesSharingDepth {
+  std::unique_ptr<RgbdFrame> ref, cur;
+  explicit FramesSharingDepth(const SE3d& T_cur_ref) {
+    const PinholeCamera cam = testCamera(320, 240);
+    BoxScene scene;
+    Image<float> I0, Z0, I1, Z1;
+    scene.render(cam, SE3d(), I0, Z0, 3);
+    scene.render(cam, T_cur_ref.inverse(), I1, Z1, 3);
+    ref = makeFrame(cam, I0, Z0);
+    cur = makeFrame(cam, I1, Z0);  // the current colour with the reference's depth
+  }
+};
+
+/// The adaptive selection rule with the small blocks the tests use (16 px, block factor 0.5,
+/// floor 0.25) and at most `density` of each block's pixels.
+inline SelectionParams adaptiveSelection(float density = 1.f) {
+  SelectionParams p;
+  p.rule = SelectionRule::Adaptive;
+  p.block = 16;
+  p.block_factor = 0.5f;
+  p.floor = 0.25f;
+  p.density = density;
+  return p;
+}
+
 /// The LevelContext of pyramid level `level` for a residual term aligning `cur` to `ref`: the
 /// reference points chosen by `selection`, the current frame's intensity and depth gradients and
 /// the intrinsics of `level_cam`, the camera of that level.

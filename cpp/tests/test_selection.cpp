@@ -22,15 +22,7 @@ namespace {
 
 using Vector6d = Eigen::Matrix<double, 6, 1>;
 
-SelectionParams adaptive(float density = 1.f) {
-  SelectionParams p;
-  p.rule = SelectionRule::Adaptive;
-  p.block = 16;
-  p.block_factor = 0.5f;
-  p.floor = 0.25f;
-  p.density = density;
-  return p;
-}
+SelectionParams adaptive(float density = 1.f) { return test::adaptiveSelection(density); }
 
 /// The pyramid of a view of the test box, with intensity I' = gain I + offset plus Gaussian
 /// noise of sigma 1/255 (the same noise for every gain: the same seed), so that a low gain

@@ -202,12 +202,7 @@ std::vector<SelectionParams> selectionsToCompare() {
   std::vector<SelectionParams> out{SelectionParams{0.02f, false}, SelectionParams{0.02f, true}};
   for (float density : {1.f, 0.1f})
     for (bool depth : {false, true}) {
-      SelectionParams p;
-      p.rule = SelectionRule::Adaptive;
-      p.block = 16;
-      p.block_factor = 0.5f;
-      p.floor = 0.25f;
-      p.density = density;
+      SelectionParams p = test::adaptiveSelection(density);
       p.depth_term = depth;
       out.push_back(p);
     }
