@@ -8,6 +8,8 @@
 #include "densevo/image/pyramid.hpp"
 #include "densevo/simd/dispatch.hpp"
 
+#include "../../cpp/tests/test_scene.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -41,19 +43,8 @@ int main(int argc, char** argv) {
   const int W = cam.width(), H = cam.height();
   const auto rgb = readRaw<std::uint8_t>(dir + "/00.rgb", static_cast<std::size_t>(W) * H * 3);
   const auto raw_depth = readRaw<std::uint16_t>(dir + "/00.depth", static_cast<std::size_t>(W) * H);
-  ColorInput ci;
-  ci.data = rgb.data();
-  ci.width = W;
-  ci.height = H;
-  ci.channels = 3;
-  ci.row_stride = 3 * W;
-  ci.pixel_stride = 3;
-  DepthInput di;
-  di.data = raw_depth.data();
-  di.width = W;
-  di.height = H;
-  di.row_stride = 2 * W;
-  di.pixel_stride = 2;
+  const ColorInput ci = test::packedColor(rgb.data(), W, H, 3);
+  const DepthInput di = test::packedDepth(raw_depth.data(), W, H);
   const float zmin = 0.f, zmax = 100.f;
 
   std::vector<simd::KernelSet> sets{simd::KernelSet::kGeneric};

@@ -1,6 +1,8 @@
 // Readers of the raw frames written by bench/cpp/export_raw.py, shared by the bench programs:
 // DIR/NN.rgb (uint8 RGB), DIR/NN.depth (uint16, depth * 5000) and DIR/camera.txt
 // ("fx fy cx cy width height [k1 k2 p1 p2 k3]"). A file that cannot be read ends the program.
+// test::packedColor and test::packedDepth (cpp/tests/test_scene.hpp) view the frames as the
+// core's inputs.
 #pragma once
 
 #include "densevo/camera/pinhole.hpp"

@@ -185,16 +185,8 @@ TEST(Pyramid, BinomialSmoothingKernel) {
 
 namespace {
 
-template <class T>
-bool bitIdentical(const Image<T>& a, const Image<T>& b) {
-  return a.width() == b.width() && a.height() == b.height() &&
-         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
-}
-
-template <class V>
-bool bitIdenticalVec(const V& a, const V& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
-}
+using test::bitIdentical;
+using test::bitIdenticalVec;
 
 bool samePoints(const ReferencePoints& a, const ReferencePoints& b) {
   return bitIdenticalVec(a.x, b.x) && bitIdenticalVec(a.y, b.y) && bitIdenticalVec(a.z, b.z) &&
@@ -226,25 +218,8 @@ struct RawFrame {
         depth[i] = hole || !std::isfinite(z) ? 0 : static_cast<std::uint16_t>(std::lround(5000.f * z));
       }
   }
-  ColorInput color() const {
-    ColorInput ci;
-    ci.data = rgb.data();
-    ci.width = w;
-    ci.height = h;
-    ci.channels = 3;
-    ci.row_stride = 3 * w;
-    ci.pixel_stride = 3;
-    return ci;
-  }
-  DepthInput depthInput() const {
-    DepthInput di;
-    di.data = depth.data();
-    di.width = w;
-    di.height = h;
-    di.row_stride = 2 * w;
-    di.pixel_stride = 2;
-    return di;
-  }
+  ColorInput color() const { return test::packedColor(rgb.data(), w, h, 3); }
+  DepthInput depthInput() const { return test::packedDepth(depth.data(), w, h); }
 };
 
 PinholeCamera distortedCamera(int w, int h) {

@@ -2,17 +2,21 @@
 /// A small ray-cast scene for C++ tests: the inside of a box (five planes) with a smooth,
 /// band-limited procedural texture defined in world coordinates. Frames are rendered by
 /// intersecting each pixel's ray with the planes, not by warping an image, so alignment
-/// tests do not use the model under test to make their data.
+/// tests do not use the model under test to make their data. Also the helpers that several
+/// tests share: a rendered frame pair, the LevelContext of a level, bitwise comparisons.
 #pragma once
 
 #include "densevo/camera/pinhole.hpp"
 #include "densevo/image/image.hpp"
 #include "densevo/lie/se3.hpp"
 #include "densevo/odometry/frame.hpp"
+#include "densevo/optim/residuals.hpp"
 
 #include <Eigen/Core>
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <random>
@@ -89,6 +93,31 @@ inline PinholeCamera testCamera(int w = 160, int h = 120) {
   return PinholeCamera(525.0 * s, 525.0 * s, (319.5 + 0.5) * s - 0.5, (239.5 + 0.5) * s - 0.5, w, h);
 }
 
+/// An 8-bit image of width x height with `channels` (1 gray, 3 RGB) interleaved channels and
+/// packed rows, as the core's colour input.
+inline ColorInput packedColor(const std::uint8_t* data, int width, int height, int channels) {
+  ColorInput ci;
+  ci.data = data;
+  ci.width = width;
+  ci.height = height;
+  ci.channels = channels;
+  ci.row_stride = channels * width;
+  ci.pixel_stride = channels;
+  return ci;
+}
+
+/// A uint16 depth image of width x height (depth * 5000) with packed rows, as the core's depth
+/// input.
+inline DepthInput packedDepth(const std::uint16_t* data, int width, int height) {
+  DepthInput di;
+  di.data = data;
+  di.width = width;
+  di.height = height;
+  di.row_stride = 2 * width;
+  di.pixel_stride = 2;
+  return di;
+}
+
 /// A frame from float intensity and depth images.
 inline std::unique_ptr<RgbdFrame> makeFrame(const PinholeCamera& cam, const Image<float>& I, const Image<float>& Z) {
   ColorInput ci;
@@ -115,6 +144,87 @@ inline std::unique_ptr<RgbdFrame> renderFrame(const BoxScene& scene, const Pinho
   Image<float> I, Z;
   scene.render(cam, T_world_cam, I, Z, ss);
   return makeFrame(cam, I, Z);
+}
+
+/// Two frames of the box scene at 320x240 that share one depth image, as TUM lists associated by
+/// nearest timestamp can pair them: `ref` at the origin, `cur` the colour seen by the camera
+/// moved by the inverse of T_cur_ref with `ref`'s depth. The depth residuals are all zero at the
+/// identity; a depth term that trusted them would pin the estimate there.
+struct FramesSharingDepth {
+  std::unique_ptr<RgbdFrame> ref, cur;
+  explicit FramesSharingDepth(const SE3d& T_cur_ref) {
+    const PinholeCamera cam = testCamera(320, 240);
+    BoxScene scene;
+    Image<float> I0, Z0, I1, Z1;
+    scene.render(cam, SE3d(), I0, Z0, 3);
+    scene.render(cam, T_cur_ref.inverse(), I1, Z1, 3);
+    ref = makeFrame(cam, I0, Z0);
+    cur = makeFrame(cam, I1, Z0);  // the current colour with the reference's depth
+  }
+};
+
+/// The adaptive selection rule with the small blocks the tests use (16 px, block factor 0.5,
+/// floor 0.25) and at most `density` of each block's pixels.
+inline SelectionParams adaptiveSelection(float density = 1.f) {
+  SelectionParams p;
+  p.rule = SelectionRule::Adaptive;
+  p.block = 16;
+  p.block_factor = 0.5f;
+  p.floor = 0.25f;
+  p.density = density;
+  return p;
+}
+
+/// The LevelContext of pyramid level `level` for a residual term aligning `cur` to `ref`: the
+/// reference points chosen by `selection`, the current frame's intensity and depth gradients and
+/// the intrinsics of `level_cam`, the camera of that level.
+inline LevelContext levelContext(const RgbdFrame& ref, const RgbdFrame& cur, int level,
+                                 const SelectionParams& selection, const PinholeCamera& level_cam) {
+  LevelContext c;
+  c.ref = &ref.referencePoints(level, selection);
+  c.cur_intensity = &cur.intensityGradient(level);
+  c.cur_depth = &cur.depthGradient(level);
+  c.fx = static_cast<float>(level_cam.fx());
+  c.fy = static_cast<float>(level_cam.fy());
+  c.cx = static_cast<float>(level_cam.cx());
+  c.cy = static_cast<float>(level_cam.cy());
+  return c;
+}
+
+/// Two frames of the box scene at 320x240: `ref` at the origin and `cur` moved by the inverse of
+/// a known T_cur_ref (a few cm and about a degree about each axis), the residual tests' data.
+struct FramePair {
+  PinholeCamera cam = testCamera(320, 240);
+  BoxScene scene;
+  std::unique_ptr<RgbdFrame> ref, cur;
+  SE3d T_cur_ref;
+  explicit FramePair(double texture_scale = 1.0) {
+    scene.texture_scale = texture_scale;
+    Eigen::Matrix<double, 6, 1> xi;
+    xi << 0.03, -0.02, 0.04, 0.01, -0.02, 0.015;
+    T_cur_ref = SE3d::exp(xi);
+    ref = renderFrame(scene, cam, SE3d());
+    cur = renderFrame(scene, cam, T_cur_ref.inverse());
+  }
+};
+
+/// The LevelContext of `level` of a FramePair (gradient threshold 0.01; `depth`: also the points
+/// the depth term uses).
+inline LevelContext levelContext(const FramePair& p, int level, bool depth) {
+  return levelContext(*p.ref, *p.cur, level, {0.01f, depth}, p.cam.atLevel(level));
+}
+
+/// Same size and the same bytes.
+template <class T>
+bool bitIdentical(const Image<T>& a, const Image<T>& b) {
+  return a.width() == b.width() && a.height() == b.height() &&
+         std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+
+/// Same length and the same bytes (std::vector and the like).
+template <class V>
+bool bitIdenticalVec(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
 }
 
 }  // namespace test
