@@ -493,9 +493,10 @@ NB_MODULE(_core, m) {
       .def_rw("brightness_max_gain", &AlignOptions::brightness_max_gain,
               "Plausible gain range [1/max, max] (> 1); leaving it drops the brightness estimate.")
       .def_rw("brightness_auto_gain", &AlignOptions::brightness_auto_gain,
-              "brightness='auto': the model is used when |ln gain| of the image moments reaches this (>= 0).")
+              "brightness='auto': the model is used when the standard deviations of the part of the scene both "
+              "images see (coarsest level, initial pose) differ by this much in log (>= 0).")
       .def_rw("brightness_auto_mean", &AlignOptions::brightness_auto_mean,
-              "brightness='auto': ... or when the mean intensities differ by this much (>= 0, in [0, 1] units).")
+              "brightness='auto': ... or when their mean intensities differ by this much (>= 0, in [0, 1] units).")
       .def_rw("geometric_weight", &AlignOptions::geometric_weight)
       .def_rw("joint_depth", &AlignOptions::joint_depth,
               "The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): a bivariate "

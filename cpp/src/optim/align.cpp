@@ -110,7 +110,7 @@ AlignResult Aligner::run(const SE3d& initial, const SE3d* prior_mean) {
       const bool first = !brightness_started;
       brightness_started = true;
       m.setBrightnessSolve(!first || finest);
-      if (first && m.matchBrightnessMoments()) m.evaluate(T);
+      if (first && m.matchBrightnessMoments(T)) m.evaluate(T);
     }
     ne = impl_->linearizeAt(T);
     double cost = ne.cost + prior.cost(T);

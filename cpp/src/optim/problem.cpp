@@ -8,7 +8,6 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
-#include <utility>
 
 namespace densevo {
 
@@ -216,10 +215,10 @@ Eigen::Vector2d AlignmentProblem::brightnessStep(const Eigen::Matrix<double, 6, 
   return -H_aa_inv_ * (b_a_ + H_pa_.transpose() * delta);
 }
 
-bool AlignmentProblem::matchBrightnessMoments() {
+bool AlignmentProblem::matchBrightnessMoments(const SE3d& T) {
   const TermState& t = terms_.front();
   if (!ctx_.brightness || t.total < 2) return false;
-  if (opt_.brightness == Brightness::Auto && !exposureChanged()) {
+  if (opt_.brightness == Brightness::Auto && !exposureChanged(T)) {
     // No exposure change to compensate: two more unknowns would only fit the noise. The
     // residuals of the last evaluate (gain 1, offset 0) stay valid.
     dropBrightness(BrightnessStatus::Unchanged);
@@ -254,36 +253,43 @@ bool AlignmentProblem::matchBrightnessMoments() {
   return true;
 }
 
-namespace {
-
-/// Mean and standard deviation of the finite pixels of an image (0, 0 without any).
-std::pair<double, double> imageMoments(const Image<float>& I) {
-  double s = 0, ss = 0, n = 0;
-  for (int v = 0; v < I.height(); ++v) {
-    const float* row = &I(0, v);
-    for (int u = 0; u < I.width(); ++u)
-      if (std::isfinite(row[u])) {
-        s += row[u];
-        ss += static_cast<double>(row[u]) * row[u];
-        n += 1;
-      }
-  }
-  if (n < 2) return {0.0, 0.0};
-  const double m = s / n;
-  return {m, std::sqrt(std::max(0.0, ss / n - m * m))};
-}
-
-}  // namespace
-
-bool AlignmentProblem::exposureChanged() const {
-  // The whole images of the current level, not the residuals' positions: those are the
-  // reference's high-gradient pixels and, at the coarsest level, the current image's values
-  // next to them before the alignment, whose spread differs by 10 % on a rendered pair of equal
-  // exposure.
-  const auto [m1, s1] = imageMoments(ref_.intensity(level_));
-  const auto [m2, s2] = imageMoments(cur_.intensity(level_));
-  if (!(s1 > 1e-6 && s2 > 1e-6)) return std::abs(m2 - m1) >= opt_.brightness_auto_mean;
-  return std::abs(std::log(s2 / s1)) >= opt_.brightness_auto_gain || std::abs(m2 - m1) >= opt_.brightness_auto_mean;
+bool AlignmentProblem::exposureChanged(const SE3d& T) const {
+  // The moments of the part of the scene both images see: every reference pixel of the level
+  // with depth, moved by T and compared with the current image's pixel it lands on (nearest).
+  // Not the residuals' positions: those are the reference's high-gradient pixels and, at the
+  // coarsest level, the current image's values next to them before the alignment, whose
+  // spreads differed by 12 % on a rendered pair of equal exposure. Not the whole images either:
+  // their moments change with the view (wider baselines, keyframes, loop closures).
+  const Image<float>& I1 = ref_.intensity(level_);
+  const Image<float>& Z1 = ref_.depth(level_);
+  const Image<float>& I2 = cur_.intensity(level_);
+  const PinholeCamera cam = ref_.levelCamera(level_);
+  const Eigen::Matrix3d R = T.rotationMatrix();
+  const Eigen::Vector3d t = T.translation();
+  const double fx = cam.fx(), fy = cam.fy(), cx = cam.cx(), cy = cam.cy();
+  const int w = I2.width(), h = I2.height();
+  double n = 0, s1 = 0, s11 = 0, s2 = 0, s22 = 0;
+  for (int v = 0; v < Z1.height(); ++v)
+    for (int u = 0; u < Z1.width(); ++u) {
+      const double z = Z1(u, v), a = I1(u, v);
+      if (!(z > 0) || !std::isfinite(z) || !std::isfinite(a)) continue;
+      const Eigen::Vector3d q = R * Eigen::Vector3d((u - cx) / fx * z, (v - cy) / fy * z, z) + t;
+      if (!(q.z() > 1e-6)) continue;
+      const double uq = std::nearbyint(fx * q.x() / q.z() + cx), vq = std::nearbyint(fy * q.y() / q.z() + cy);
+      if (!(uq >= 0 && uq <= w - 1 && vq >= 0 && vq <= h - 1)) continue;
+      const double b = I2(static_cast<int>(uq), static_cast<int>(vq));
+      if (!std::isfinite(b)) continue;
+      n += 1;
+      s1 += a;
+      s11 += a * a;
+      s2 += b;
+      s22 += b * b;
+    }
+  if (n < 100) return true;  // too little overlap to tell: keep the model (and its guards)
+  const double m1 = s1 / n, m2 = s2 / n;
+  const double sd1 = std::sqrt(std::max(0.0, s11 / n - m1 * m1)), sd2 = std::sqrt(std::max(0.0, s22 / n - m2 * m2));
+  if (std::abs(m2 - m1) >= opt_.brightness_auto_mean) return true;
+  return sd1 > 1e-6 && sd2 > 1e-6 && std::abs(std::log(sd2 / sd1)) >= opt_.brightness_auto_gain;
 }
 
 bool AlignmentProblem::brightnessPlausible(const Eigen::Vector2d& ab) const {

@@ -110,10 +110,11 @@ struct AlignOptions {
   /// Plausible range of the gain between the two frames, [1 / max, max] (> 1); a step that leaves
   /// it (or |offset| >= 1) drops the estimate (BrightnessStatus::OutOfRange).
   double brightness_max_gain = 2.0;
-  /// Brightness::Auto uses the model on a pair when the two whole images of the coarsest level
-  /// used differ in standard deviation by a factor of at least exp(brightness_auto_gain) or in
-  /// mean by at least brightness_auto_mean (intensities in [0, 1]); both >= 0. 0 opens the gate
-  /// for every pair (Affine); a large value closes it (None).
+  /// Brightness::Auto uses the model on a pair when, at the coarsest level used and the initial
+  /// pose, the part of the scene both images see differs in mean intensity by at least
+  /// brightness_auto_mean (intensities in [0, 1]) or in standard deviation by a factor of at
+  /// least exp(brightness_auto_gain); both >= 0. 0 opens the gate for every pair (Affine); a
+  /// large value closes it (None).
   double brightness_auto_gain = 0.03;
   double brightness_auto_mean = 0.02;
   // Geometric term.

@@ -145,13 +145,14 @@ class AlignmentProblem {
   /// estimate from misaligned images shrinks the gain towards 0 by their lack of correlation.)
   /// Returns false, changing nothing, without residuals or contrast; moments that match only
   /// with an implausible gain or offset drop the brightness (OutOfRange) and return false.
-  /// With Brightness::Auto, a pair whose exposure did not change (exposureChanged) drops the
-  /// model instead (Unchanged) and returns false.
-  bool matchBrightnessMoments();
-  /// Brightness::Auto's test: whether the means or standard deviations of the two images at the
-  /// current level (every pixel) differ by brightness_auto_mean, or by a factor exp(+-
-  /// brightness_auto_gain).
-  bool exposureChanged() const;
+  /// With Brightness::Auto, a pair whose exposure did not change (exposureChanged at T, the
+  /// pose of the last evaluate) drops the model instead (Unchanged) and returns false.
+  bool matchBrightnessMoments(const SE3d& T);
+  /// Brightness::Auto's test at the current level and pose T: whether the means of the two
+  /// images over the scene both see (each reference pixel with depth against the current pixel
+  /// it lands on) differ by brightness_auto_mean, or their standard deviations by a factor
+  /// exp(+-brightness_auto_gain). With fewer than 100 such pixels it says changed.
+  bool exposureChanged(const SE3d& T) const;
   /// Whether (gain, offset) lies in the plausible range (brightness_max_gain, |offset| < 1).
   bool brightnessPlausible(const Eigen::Vector2d& gain_offset) const;
   /// Stops estimating the brightness for the rest of the alignment, with gain 1, offset 0 from
