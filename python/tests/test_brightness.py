@@ -97,6 +97,30 @@ def test_auto_uses_the_model_only_where_the_exposure_changed(pair):
             densevo.AlignOptions(**{name: -0.1})
 
 
+def test_auto_compares_the_part_of_the_scene_both_images_see():
+    """A 6 deg pitch brings new content into the view: the whole images' spreads differ by more
+    than the gate's 3 % with the same exposure. From a good prediction (what the odometry's
+    constant-velocity guess gives), ``auto`` compares the part of the scene both images see,
+    keeps the model off and aligns as ``none``, bit for bit; from the identity, the overlap is
+    misjudged and the gate opens."""
+    p = synth.render_pair(np.array([0.0, 0.0, 0.0, np.radians(6.0), 0.0, 0.0]), noise=False, seed=0)
+    c = p["camera"]
+    cam = densevo.PinholeCamera(c.fx, c.fy, c.cx, c.cy, c.width, c.height)
+
+    def coarse(img):  # the coarsest level of 640x480 (80x60), as block means
+        return img.reshape(60, 8, 80, 8).mean(axis=(1, 3))
+
+    assert abs(np.log(coarse(p["cur_gray"]).std() / coarse(p["ref_gray"]).std())) > 0.03
+    ref = densevo.RgbdFrame(p["ref_gray"], p["ref_depth"], cam)
+    cur = densevo.RgbdFrame(p["cur_gray"], p["cur_depth"], cam)
+    auto = densevo.AlignOptions(brightness="auto")
+    guided = densevo.align(ref, cur, auto, initial=p["T_cur_ref"])
+    plain = densevo.align(ref, cur, densevo.AlignOptions(brightness="none"), initial=p["T_cur_ref"])
+    assert guided.ok and guided.brightness == "unchanged"
+    assert np.array_equal(guided.T_cur_ref, plain.T_cur_ref)
+    assert densevo.align(ref, cur, auto).brightness != "unchanged"
+
+
 def test_options_round_trip_and_reject_bad_values(tmp_path):
     o = densevo.AlignOptions(brightness="affine", brightness_max_gain=3.0)
     d = align_options_to_dict(o)
