@@ -48,7 +48,7 @@ from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._core import PinholeCamera, RgbdFrame, align
+from ._core import PinholeCamera, RgbdFrame, align, se3_exp
 from .depth_check import DEPTH_CHECK_MIN_POINTS, depth_agreement
 from .errors import InputError
 from .io.camera_presets import CameraSpec
@@ -57,6 +57,7 @@ from .options import (  # noqa: F401 - re-exported: these names were defined her
     DEFAULT_PRIOR_INFORMATION,
     MODES,
     OdometryOptions,
+    _copy_align,
     align_options_from_dict,
     align_options_to_dict,
 )
@@ -403,24 +404,55 @@ class Odometry:
 
     def _align_to(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray):
         """Alignment of ``frame`` against ``ref`` and the depth check: ``(result, ok, status,
-        iterations, inlier_ratio, depth_agreement)``."""
+        iterations, inlier_ratio, depth_agreement)``; with ``rotation_search_agreement``, a
+        failed or doubtful alignment is retried from turned guesses (:meth:`_rotation_search`)."""
         o = self._options
-        inliers = agreement = float("nan")
         if frame.valid_depth_ratio < o.min_valid_depth:
             # Not aligned: photometric alignment would not even look at this frame's depth, and
             # a frame without depth could never be a reference (it has no points).
-            return None, False, "no_depth", 0, inliers, agreement
+            return None, False, "no_depth", 0, float("nan"), float("nan")
+        attempt = self._attempt(ref, frame, initial)
+        ok, agreement = attempt[1], attempt[5]
+        if o.rotation_search_agreement > 0.0 and (not ok or not agreement >= o.rotation_search_agreement):
+            retry = self._rotation_search(ref, frame, initial)
+            if retry is not None and retry[1] and (not ok or retry[5] > agreement):
+                return retry
+        return attempt
+
+    def _attempt(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray, options=None):
+        o = self._options
+        options = self._align if options is None else options
         result = align(
-            ref, frame, self._align, initial=initial,
+            ref, frame, options, initial=initial,
             prior_mean=initial if o.use_prior else None,
         )
         ok, status, iterations = bool(result.ok), str(result.status), int(result.iterations)
-        inliers = float(result.inlier_ratio)
-        if ok and o.min_depth_agreement > 0.0:
+        inliers, agreement = float(result.inlier_ratio), float("nan")
+        if ok and (o.min_depth_agreement > 0.0 or o.rotation_search_agreement > 0.0):
             agreement, compared = depth_agreement(ref, frame, result.T_cur_ref)
             if compared >= DEPTH_CHECK_MIN_POINTS and agreement < o.min_depth_agreement:
                 ok, status = False, "depth_mismatch"
         return result, ok, status, iterations, inliers, agreement
+
+    def _rotation_search(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray):
+        """The best alignment from ``initial`` turned by +-``rotation_search_deg`` about the
+        camera's x and y axes (and both): each guess is aligned on the coarsest level alone and
+        ranked by its depth agreement; the best one is aligned in full from there. None when no
+        guess converges."""
+        o = self._options
+        coarse = _copy_align(self._align)
+        coarse.finest_level = coarse.levels - 1
+        step = math.radians(o.rotation_search_deg)
+        best, best_agreement = None, -1.0
+        for ax, ay in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+            turn = se3_exp(np.array([0.0, 0.0, 0.0, ax * step, ay * step, 0.0]))
+            r = align(ref, frame, coarse, initial=turn @ initial)
+            if not r.ok:
+                continue
+            agreement, compared = depth_agreement(ref, frame, r.T_cur_ref)
+            if compared >= DEPTH_CHECK_MIN_POINTS and agreement > best_agreement:
+                best, best_agreement = r.T_cur_ref, agreement
+        return None if best is None else self._attempt(ref, frame, best)
 
     def _set_reference(self, frame: RgbdFrame, index: int, T_world_ref: np.ndarray) -> None:
         self._ref = frame

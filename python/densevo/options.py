@@ -144,6 +144,14 @@ class OdometryOptions:
             ``'depth_mismatch'`` when a smaller share of the reference points it moves into the
             current frame lands on the depth measured there (:func:`depth_agreement`; 0
             disables the test).
+        rotation_search_agreement: when an alignment fails, or its depth agreement is below
+            this, it is tried again from the initial guess turned by ``rotation_search_deg``
+            about the camera's x and y axes (8 guesses, each aligned on the coarsest level only
+            and ranked by depth agreement; the best is aligned in full), and the retry is kept
+            when it passes with a higher depth agreement. This widens the basin of convergence
+            for fast rotations (a turn of 8 deg between frames from a still prediction) at the
+            cost of the retries, on the frames that need them only. 0 disables it.
+        rotation_search_deg: the turn of those guesses (degrees, > 0).
     """
 
     mode: str = "frame"
@@ -158,6 +166,8 @@ class OdometryOptions:
     max_depth: float = 10.0
     min_valid_depth: float = 0.01
     min_depth_agreement: float = 0.5
+    rotation_search_agreement: float = 0.8
+    rotation_search_deg: float = 5.0
 
     def validate(self) -> None:
         """Raise :class:`InputError` (a ``ValueError``) naming the first invalid field."""
@@ -179,6 +189,8 @@ class OdometryOptions:
             ("max_depth", 0.0, False),
             ("min_valid_depth", 0.0, True),
             ("min_depth_agreement", 0.0, True),
+            ("rotation_search_agreement", 0.0, True),
+            ("rotation_search_deg", 0.0, False),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
@@ -190,7 +202,7 @@ class OdometryOptions:
             if not math.isfinite(value) or value < lo or (value == lo and not allow_zero):
                 bound = ">= 0" if allow_zero else "> 0"
                 raise InputError(f"{name} must be a finite number {bound}, got {value!r}")
-        for name in ("min_valid_depth", "min_depth_agreement"):
+        for name in ("min_valid_depth", "min_depth_agreement", "rotation_search_agreement"):
             if float(getattr(self, name)) > 1.0:
                 raise InputError(f"{name} must be a share in [0, 1], got {getattr(self, name)!r}")
         if self.keyframe_min_entropy_ratio >= 1.0:
