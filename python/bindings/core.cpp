@@ -607,5 +607,8 @@ NB_MODULE(_core, m) {
         },
         "reference"_a, "current"_a, "options"_a = nb::none(), "initial"_a = nb::none(), "prior_mean"_a = nb::none(),
         "Estimates T_cur_ref (reference camera -> current camera) by robust coarse-to-fine direct alignment. "
-        "`initial` is the starting estimate and, unless `prior_mean` is given, the mean of the motion prior.");
+        "`initial` is the starting estimate and, unless `prior_mean` is given, the mean of the motion prior. "
+        "`ok` says that the photometric tests passed (convergence, the inlier share); it does not compare the "
+        "estimate with the current frame's depth: densevo.Odometry adds that check "
+        "(densevo.depth_check.depth_agreement) and retries doubtful alignments from turned guesses.");
 }
