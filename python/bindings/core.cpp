@@ -489,7 +489,7 @@ NB_MODULE(_core, m) {
                    [](AlignOptions& o, const std::string& s) { o.brightness = parseBrightness(s); },
                    "Brightness model of the photometric term: 'affine' estimates a gain and an offset, "
                    "I2 ~ gain I1 + offset, with the motion; 'none' assumes equal exposure; 'auto' is "
-                   "'affine' on the pairs whose image moments show an exposure change, 'none' on the others.")
+                   "'affine' on the pairs whose overlap shows an exposure change, 'none' on the others.")
       .def_rw("brightness_max_gain", &AlignOptions::brightness_max_gain,
               "Plausible gain range [1/max, max] (> 1); leaving it drops the brightness estimate.")
       .def_rw("brightness_auto_gain", &AlignOptions::brightness_auto_gain,

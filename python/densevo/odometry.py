@@ -48,7 +48,7 @@ from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ._core import PinholeCamera, RgbdFrame, align, se3_exp
+from ._core import AlignOptions, PinholeCamera, RgbdFrame, align, se3_exp
 from .depth_check import DEPTH_CHECK_MIN_POINTS, depth_agreement
 from .errors import InputError
 from .io.camera_presets import CameraSpec
@@ -237,6 +237,7 @@ class Odometry:
         opts.validate()
         self._options = opts.copy()
         self._align = self._options.effective_align()
+        self._search_align: Optional[AlignOptions] = None
         self._initial = np.eye(4) if initial_pose is None else _check_pose(
             initial_pose, "initial_pose"
         )
@@ -419,11 +420,10 @@ class Odometry:
                 return retry
         return attempt
 
-    def _attempt(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray, options=None):
+    def _attempt(self, ref: RgbdFrame, frame: RgbdFrame, initial: np.ndarray):
         o = self._options
-        options = self._align if options is None else options
         result = align(
-            ref, frame, options, initial=initial,
+            ref, frame, self._align, initial=initial,
             prior_mean=initial if o.use_prior else None,
         )
         ok, status, iterations = bool(result.ok), str(result.status), int(result.iterations)
@@ -440,13 +440,14 @@ class Odometry:
         ranked by its depth agreement; the best one is aligned in full from there. None when no
         guess converges."""
         o = self._options
-        coarse = _copy_align(self._align)
-        coarse.finest_level = coarse.levels - 1
+        if self._search_align is None:  # the alignment options of the guesses, made on first use
+            self._search_align = _copy_align(self._align)
+            self._search_align.finest_level = self._search_align.levels - 1
         step = math.radians(o.rotation_search_deg)
         best, best_agreement = None, -1.0
         for ax, ay in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
             turn = se3_exp(np.array([0.0, 0.0, 0.0, ax * step, ay * step, 0.0]))
-            r = align(ref, frame, coarse, initial=turn @ initial)
+            r = align(ref, frame, self._search_align, initial=turn @ initial)
             if not r.ok:
                 continue
             agreement, compared = depth_agreement(ref, frame, r.T_cur_ref)

@@ -264,18 +264,15 @@ bool AlignmentProblem::exposureChanged(const SE3d& T) const {
   const Image<float>& Z1 = ref_.depth(level_);
   const Image<float>& I2 = cur_.intensity(level_);
   const PinholeCamera cam = ref_.levelCamera(level_);
-  const Eigen::Matrix3d R = T.rotationMatrix();
-  const Eigen::Vector3d t = T.translation();
-  const double fx = cam.fx(), fy = cam.fy(), cx = cam.cx(), cy = cam.cy();
   const int w = I2.width(), h = I2.height();
   double n = 0, s1 = 0, s11 = 0, s2 = 0, s22 = 0;
   for (int v = 0; v < Z1.height(); ++v)
     for (int u = 0; u < Z1.width(); ++u) {
       const double z = Z1(u, v), a = I1(u, v);
       if (!(z > 0) || !std::isfinite(z) || !std::isfinite(a)) continue;
-      const Eigen::Vector3d q = R * Eigen::Vector3d((u - cx) / fx * z, (v - cy) / fy * z, z) + t;
-      if (!(q.z() > 1e-6)) continue;
-      const double uq = std::nearbyint(fx * q.x() / q.z() + cx), vq = std::nearbyint(fy * q.y() / q.z() + cy);
+      Eigen::Vector2d uv;
+      if (!cam.project(Eigen::Vector3d(T * cam.unproject(u, v, z)), &uv)) continue;
+      const double uq = std::nearbyint(uv.x()), vq = std::nearbyint(uv.y());
       if (!(uq >= 0 && uq <= w - 1 && vq >= 0 && vq <= h - 1)) continue;
       const double b = I2(static_cast<int>(uq), static_cast<int>(vq));
       if (!std::isfinite(b)) continue;

@@ -23,7 +23,7 @@ Solver parseSolver(const std::string& s);
 enum class Brightness {
   None,    ///< r = I1 - I2(w(x)): the two images have the same exposure
   Affine,  ///< r = (a I1 + b) - I2(w(x)), gain a and offset b estimated with the motion
-  Auto,    ///< Affine on the pairs whose image moments show an exposure change
+  Auto,    ///< Affine on the pairs whose overlap shows an exposure change
            ///< (AlignOptions::brightness_auto_gain, brightness_auto_mean), None on the others
 };
 const char* toString(Brightness b);
@@ -38,7 +38,7 @@ enum class BrightnessStatus {
                    ///< uniform): dropped, the motion estimated with gain 1, offset 0
   OutOfRange,      ///< a step left the plausible range (AlignOptions::brightness_max_gain, |b| < 1):
                    ///< dropped, the motion estimated with gain 1, offset 0
-  Unchanged,       ///< Brightness::Auto: the moments showed no exposure change, so the model was
+  Unchanged,       ///< Brightness::Auto: the overlap showed no exposure change, so the model was
                    ///< not used: the motion estimated with gain 1, offset 0, as with None
 };
 const char* toString(BrightnessStatus s);
