@@ -132,10 +132,11 @@ TEST(JointTerm, ScaleIterationReachesItsFixedPointAndRecoversACovariance) {
   });
   ASSERT_TRUE(s.valid() && s.depth);
   // Fixed point: Sigma = 1/n sum w r r^T at Sigma.
-  double sums[3];
+  double sums[4];
   bivariateScalePass(rI.data(), rZ.data(), n, whitening(s), o.nu, sums);
   EXPECT_NEAR(sums[0] / n / s.ii, 1.0, 1e-4);
   EXPECT_NEAR(sums[2] / n / s.zz, 1.0, 1e-4);
+  EXPECT_NEAR(sums[3] / n, 1.0, 1e-4);  // the mean weight at the fixed point (see iterateBivariateScale)
   // The maximum-likelihood scale of t data is their scale matrix (within sampling error).
   EXPECT_NEAR(s.ii / S(0, 0), 1.0, 0.02);
   EXPECT_NEAR(s.zz / S(1, 1), 1.0, 0.02);

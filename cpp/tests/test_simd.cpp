@@ -7,6 +7,7 @@
 #include "densevo/optim/align.hpp"
 #include "densevo/optim/covariance.hpp"
 #include "densevo/optim/residuals.hpp"
+#include "densevo/optim/residuals_joint.hpp"
 #include "densevo/robust/robust.hpp"
 
 #include "test_scene.hpp"
@@ -342,6 +343,71 @@ TEST(Kernels, TexelLookupsAgreeToFloatRounding) {
     EXPECT_LT(maxDiff(g.r, a.r), 1e-5 * maxAbs(g.r));
     for (int d = 0; d < 6; ++d) EXPECT_LT(maxDiff(g.j[d], a.j[d]), 1e-5 * maxAbs(g.j[d])) << "column " << d;
     EXPECT_GT(maxDiff(g.r, a.r) + maxDiff(g.j[0], a.j[0]), 0.0) << "the two lookups are expected to round differently";
+  }
+}
+
+TEST(Kernels, JointRowsAreTheSingleTermsRowsOnBothKernelSets) {
+  // The joint kernel shares the single terms' warp, lookups and rows: on each kernel set, its
+  // points are those valid for both single terms, and its two rows are theirs at those points
+  // (within the rounding of a multiply-add, which a point's place in a group of eight may change).
+  const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
+  const PinholeCamera cam = test::testCamera(320, 240);
+  const auto ref = rv.frame(cam), cur = cv.frame(cam);
+  const SE3d T = kViewB.inverse() * kViewA;  // T_cur_ref
+  const LevelContext c = test::levelContext(*ref, *cur, 0, {0.01f, false}, cam);
+  const std::size_t n = c.ref->size();
+  const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t = T.translation().cast<float>();
+  std::vector<KernelSet> sets{KernelSet::kGeneric};
+  if (simd::avx2Usable()) sets.push_back(KernelSet::kAvx2Fma);
+  for (KernelSet set : sets) {
+    SCOPED_TRACE(simd::kernelSetName(set));
+    ResidualBuffer photo, depth, j0, j1;
+    for (ResidualBuffer* b : {&photo, &depth, &j0, &j1}) b->reserve(n);
+    withKernels(set, [&] {
+      photo.count = PhotometricResidual().evaluate(c, R, t, 0, n, photo, 0);
+      depth.count = DepthResidual().evaluate(c, R, t, 0, n, depth, 0);
+      ResidualBuffer* rows[2] = {&j0, &j1};
+      j0.count = PhotometricDepthResidual().evaluateRows(c, R, t, 0, n, rows, 0);
+      return 0;
+    });
+    std::vector<long> at_photo(n, -1), at_depth(n, -1);
+    for (std::size_t k = 0; k < photo.count; ++k) at_photo[static_cast<std::size_t>(photo.point[k])] = static_cast<long>(k);
+    for (std::size_t k = 0; k < depth.count; ++k) at_depth[static_cast<std::size_t>(depth.point[k])] = static_cast<long>(k);
+    std::size_t both = 0;
+    for (std::size_t i = 0; i < n; ++i) both += at_photo[i] >= 0 && at_depth[i] >= 0;
+    ASSERT_EQ(j0.count, both);
+    ASSERT_GT(both, n / 2);
+    ASSERT_LT(both, photo.count);  // not vacuous: some points have no depth where they land
+    auto close = [](float x, float y, float scale) { return std::abs(double(x) - double(y)) <= 1e-5 * scale; };
+    auto scaleOf = [](const std::vector<float>& v, std::size_t m) {
+      double s = 0;
+      for (std::size_t k = 0; k < m; ++k) s = std::max(s, std::abs(double(v[k])));
+      return static_cast<float>(s);
+    };
+    float sp[7], sd[7];  // the largest magnitude of each output of the single terms
+    sp[6] = scaleOf(photo.r, photo.count);
+    sd[6] = scaleOf(depth.r, depth.count);
+    for (int d = 0; d < 6; ++d) {
+      sp[d] = scaleOf(photo.j[d], photo.count);
+      sd[d] = scaleOf(depth.j[d], depth.count);
+    }
+    int bad = 0;
+    for (std::size_t k = 0; k < j0.count; ++k) {
+      const std::size_t i = static_cast<std::size_t>(j0.point[k]);
+      ASSERT_EQ(j1.point[k], j0.point[k]);
+      ASSERT_GE(at_photo[i], 0);
+      ASSERT_GE(at_depth[i], 0);
+      const std::size_t a = static_cast<std::size_t>(at_photo[i]), b = static_cast<std::size_t>(at_depth[i]);
+      bad += !close(j0.r[k], photo.r[a], sp[6]);
+      bad += !close(j1.r[k], depth.r[b], sd[6]);
+      for (int d = 0; d < 6; ++d) {
+        bad += !close(j0.j[d][k], photo.j[d][a], sp[d]);
+        bad += !close(j1.j[d][k], depth.j[d][b], sd[d]);
+      }
+      if (k > 0) ASSERT_LT(j0.point[k - 1], j0.point[k]);  // in the order of the points
+    }
+    EXPECT_EQ(bad, 0);
   }
 }
 

@@ -82,7 +82,7 @@ struct AlignmentProblem::Workspace {
   std::vector<ResidualBuffer> bufs;  // one per row of every term
   std::vector<float> scratch, gathered, gathered2;
   std::vector<float> score_i, score_z;  // score weights of a two-row term
-  std::vector<double> sums3;            // per-chunk sums of the bivariate scale pass
+  std::vector<double> sums4;            // per-chunk sums of the bivariate scale pass
   CovarianceWorkspace covariance;
 };
 
@@ -422,15 +422,15 @@ void AlignmentProblem::estimateJointScale(TermState& t) {
     start = bivariateScaleStart(ws.gathered.data(), ws.gathered2.data(), n, o, ws.scratch);
     if (!depth) start.depth = false;
   }
-  ws.sums3.assign(3 * static_cast<std::size_t>(chunks_.count), 0.0);
+  ws.sums4.assign(4 * static_cast<std::size_t>(chunks_.count), 0.0);
   t.joint = iterateBivariateScale(t.total, start, o, [&](const Whitening& W, double* out) {
     chunks_.run([&](int k) {
       const std::size_t b = chunks_.begin[k];
-      bivariateScalePass(b0.r.data() + b, b1.r.data() + b, t.count[k], W, o.nu, &ws.sums3[3 * k]);
+      bivariateScalePass(b0.r.data() + b, b1.r.data() + b, t.count[k], W, o.nu, &ws.sums4[4 * k]);
     });
-    out[0] = out[1] = out[2] = 0;
+    out[0] = out[1] = out[2] = out[3] = 0;
     for (int k = 0; k < chunks_.count; ++k)  // fixed order: deterministic
-      for (int a = 0; a < 3; ++a) out[a] += ws.sums3[3 * k + a];
+      for (int a = 0; a < 4; ++a) out[a] += ws.sums4[4 * k + a];
   });
   t.sigma = static_cast<float>(std::sqrt(t.joint.ii));
   t.sigma2 = t.joint.depth ? static_cast<float>(std::sqrt(t.joint.zz)) : -1.f;

@@ -1,5 +1,7 @@
 #include "densevo/optim/residuals.hpp"
 
+#include "densevo/optim/residuals_joint.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -23,9 +25,12 @@ const simd::Kernel<kernels::EvaluateResidualsFn> kEvaluatePhotometric{
 const simd::Kernel<kernels::EvaluateResidualsFn> kEvaluateDepth{
     &kernels::generic::evaluateDepth, DENSEVO_AVX2_KERNEL(kernels::avx2::evaluateDepth)};
 
-std::size_t evaluateWith(const simd::Kernel<kernels::EvaluateResidualsFn>& kernel, const Image<Texel4>& image,
-                         const LevelContext& c, const Eigen::Matrix3f& R, const Eigen::Vector3f& t, std::size_t begin,
-                         std::size_t end, ResidualBuffer& out, std::size_t out_begin) {
+const simd::Kernel<kernels::EvaluateJointFn> kEvaluateJoint{&kernels::generic::evaluateJoint,
+                                                             DENSEVO_AVX2_KERNEL(kernels::avx2::evaluateJoint)};
+
+/// The kernels' view of the reference points, the current image, the motion and the level.
+kernels::ResidualInput residualInput(const Image<Texel4>& image, const LevelContext& c, const Eigen::Matrix3f& R,
+                                     const Eigen::Vector3f& t) {
   const ReferencePoints& ref = *c.ref;
   const ImageView<const Texel4> img = image.view();
   kernels::ResidualInput in;
@@ -48,6 +53,13 @@ std::size_t evaluateWith(const simd::Kernel<kernels::EvaluateResidualsFn>& kerne
   in.zmin = c.min_depth;
   in.gain = c.gain;
   in.offset = c.offset;
+  return in;
+}
+
+std::size_t evaluateWith(const simd::Kernel<kernels::EvaluateResidualsFn>& kernel, const Image<Texel4>& image,
+                         const LevelContext& c, const Eigen::Matrix3f& R, const Eigen::Vector3f& t, std::size_t begin,
+                         std::size_t end, ResidualBuffer& out, std::size_t out_begin) {
+  const kernels::ResidualInput in = residualInput(image, c, R, t);
   float* const j[6] = {out.j[0].data() + out_begin, out.j[1].data() + out_begin, out.j[2].data() + out_begin,
                        out.j[3].data() + out_begin, out.j[4].data() + out_begin, out.j[5].data() + out_begin};
   float* const i1 = c.brightness && !out.i1.empty() ? out.i1.data() + out_begin : nullptr;
@@ -66,6 +78,40 @@ std::size_t DepthResidual::evaluate(const LevelContext& c, const Eigen::Matrix3f
                                     std::size_t begin, std::size_t end, ResidualBuffer& out,
                                     std::size_t out_begin) const {
   return evaluateWith(kEvaluateDepth, *c.cur_depth, c, R, t, begin, end, out, out_begin);
+}
+
+std::size_t PhotometricDepthResidual::evaluate(const LevelContext& c, const Eigen::Matrix3f& R,
+                                               const Eigen::Vector3f& t, std::size_t begin, std::size_t end,
+                                               ResidualBuffer& out, std::size_t out_begin) const {
+  ResidualBuffer* bufs[2] = {&out, nullptr};
+  return evaluateRows(c, R, t, begin, end, bufs, out_begin);
+}
+
+std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const Eigen::Matrix3f& R,
+                                                   const Eigen::Vector3f& t, std::size_t begin, std::size_t end,
+                                                   ResidualBuffer* const* out, std::size_t out_begin) const {
+  // One pass over the points: the warp, the projection and the bookkeeping are shared by both
+  // rows, which is what two separate terms would each pay. No brightness model on this term.
+  kernels::ResidualInput in = residualInput(*c.cur_intensity, c, R, t);
+  in.gain = 1.f;
+  in.offset = 0.f;
+  const ImageView<const Texel4> dep = c.cur_depth->view();
+  in.depth_texels = dep.data ? dep.data->c : nullptr;
+  in.depth_stride = dep.stride;
+  ResidualBuffer& o0 = *out[0];
+  ResidualBuffer* o1 = out[1];
+  auto cols = [&](ResidualBuffer& b, float** j) {
+    for (int a = 0; a < 6; ++a) j[a] = b.j[a].data() + out_begin;
+  };
+  float* j0[6];
+  float* j1[6] = {};
+  cols(o0, j0);
+  if (o1) cols(*o1, j1);
+  const std::size_t n = kEvaluateJoint.get()(in, begin, end, o0.r.data() + out_begin, j0,
+                                             o1 ? o1->r.data() + out_begin : nullptr, j1,
+                                             o0.point.data() + out_begin);
+  if (o1) std::copy_n(o0.point.data() + out_begin, n, o1->point.data() + out_begin);
+  return n;
 }
 
 }  // namespace densevo

@@ -27,6 +27,10 @@ struct ResidualInput {
   float t[3];
   float fx, fy, cx, cy, zmin;
   float gain, offset;  ///< photometric: r = (gain I1 + offset) - I2 (1 and 0: the plain residual)
+  /// The joint term only: the current depth image of Texel4 (same size as `texels`) and its
+  /// stride; null for the single terms.
+  const float* depth_texels = nullptr;
+  ptrdiff_t depth_stride = 0;
 };
 
 /// Residuals and Jacobian rows of the reference points [begin, end) (residuals.cpp, evaluated
@@ -44,17 +48,32 @@ struct ResidualInput {
 using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
                                        int32_t* point, float* i1);
 
+/// Both rows of the joint photometric + depth term (residuals_joint.hpp) of the reference
+/// points [begin, end): the photometric row (of `texels`, with gain and offset) to r and
+/// j[0..5], the depth row (of `depth_texels`) to r2 and j2[0..5] unless r2 is null, the point
+/// index to point,
+/// for the points whose warped pixel lies inside the image and whose depth sample and its
+/// gradient are finite. The warp, the lookups and the rows are the operations of
+/// EvaluateResidualsFn: each row is the single term's at the same points, up to the rounding of a
+/// multiply-add where a point falls in a group of eight in one and in the tail in the other.
+using EvaluateJointFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
+                                   float* r2, float* const* j2, int32_t* point);
+
 namespace generic {
 size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                            float* i1);
 size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                      float* i1);
+size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
+                     float* const* j2, int32_t* point);
 }  // namespace generic
 namespace avx2 {
 size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                            float* i1);
 size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                      float* i1);
+size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
+                     float* const* j2, int32_t* point);
 }  // namespace avx2
 
 }  // namespace kernels

@@ -126,9 +126,42 @@ inline void jacobianPhase(int q, const float* __restrict Rm, const float* __rest
   }
 }
 
+/// Phase A of a block of n reference points (X, Y, Z): the warped points p = R P + t to
+/// (PX, PY, PZ) and their pixels to (U, V) -- straight-line code that vectorises -- and the
+/// indices of the points whose bilinear lookup stays inside the image (one pixel of margin:
+/// the gradient images are zero on their border; NaN fails) to idx; returns their count.
+inline int warpBlock(const ResidualInput& in, const float* X, const float* Y, const float* Z, int n, float* PX,
+                     float* PY, float* PZ, float* U, float* V, int* valid, int* idx) {
+  const float umax = static_cast<float>(in.width - 2), vmax = static_cast<float>(in.height - 2);
+  const float* Rm = in.R;
+  const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
+  const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
+  const float t0 = in.t[0], t1 = in.t[1], t2 = in.t[2];
+  const float fx = in.fx, fy = in.fy, cx = in.cx, cy = in.cy, zmin = in.zmin;
+  for (int l = 0; l < n; ++l) {
+    const float px = r00 * X[l] + r01 * Y[l] + r02 * Z[l] + t0;
+    const float py = r10 * X[l] + r11 * Y[l] + r12 * Z[l] + t1;
+    const float pz = r20 * X[l] + r21 * Y[l] + r22 * Z[l] + t2;
+    const float iz = 1.f / pz;
+    const float u = fx * px * iz + cx;
+    const float v = fy * py * iz + cy;
+    PX[l] = px;
+    PY[l] = py;
+    PZ[l] = pz;
+    U[l] = u;
+    V[l] = v;
+    valid[l] = (pz > zmin) & (u >= 1.f) & (v >= 1.f) & (u < umax) & (v < vmax);
+  }
+  int m = 0;
+  for (int l = 0; l < n; ++l) {
+    idx[m] = l;
+    m += valid[l];
+  }
+  return m;
+}
+
 /// The evaluation in blocks of kBlock reference points:
-///  A. warp every point, p = R P + t, and its pixel (u, v) -- straight-line code over the
-///     block that vectorises -- and list the points whose lookup stays inside the image;
+///  A. warp every point and list those whose lookup stays inside the image (warpBlock);
 ///  B. the bilinear lookups of those points (gathers, scalar);
 ///  C. residual and Jacobian of the valid ones -- again straight-line code over contiguous
 ///     arrays -- written compactly to the output.
@@ -138,12 +171,8 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
   constexpr int kBlock = 128;
   const float* texels = in.texels;
   const ptrdiff_t stride = in.stride;
-  const float umax = static_cast<float>(in.width - 2), vmax = static_cast<float>(in.height - 2);
   const float* Rm = in.R;
-  const float r00 = Rm[0], r01 = Rm[1], r02 = Rm[2], r10 = Rm[3], r11 = Rm[4], r12 = Rm[5];
-  const float r20 = Rm[6], r21 = Rm[7], r22 = Rm[8];
-  const float t0 = in.t[0], t1 = in.t[1], t2 = in.t[2];
-  const float fx = in.fx, fy = in.fy, cx = in.cx, cy = in.cy, zmin = in.zmin;
+  const float fx = in.fx, fy = in.fy;
   const float gain = in.gain, offset = in.offset;
   size_t k_out = 0;
 
@@ -160,27 +189,7 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
     const float* Y = in.y + s;
     const float* Z = in.z + s;
     const float* I1 = in.intensity + s;
-    // A. warp (vectorised).
-    for (int l = 0; l < n; ++l) {
-      const float px = r00 * X[l] + r01 * Y[l] + r02 * Z[l] + t0;
-      const float py = r10 * X[l] + r11 * Y[l] + r12 * Z[l] + t1;
-      const float pz = r20 * X[l] + r21 * Y[l] + r22 * Z[l] + t2;
-      const float iz = 1.f / pz;
-      const float u = fx * px * iz + cx;
-      const float v = fy * py * iz + cy;
-      PX[l] = px;
-      PY[l] = py;
-      PZ[l] = pz;
-      U[l] = u;
-      V[l] = v;
-      // One pixel of margin: the gradient images are zero on their border. NaN fails.
-      valid[l] = (pz > zmin) & (u >= 1.f) & (v >= 1.f) & (u < umax) & (v < vmax);
-    }
-    int m = 0;
-    for (int l = 0; l < n; ++l) {
-      idx[m] = l;
-      m += valid[l];
-    }
+    const int m = warpBlock(in, X, Y, Z, n, PX, PY, PZ, U, V, valid, idx);
     float* const r = out_r + k_out;
     float* const j[6] = {out_j[0] + k_out, out_j[1] + k_out, out_j[2] + k_out,
                          out_j[3] + k_out, out_j[4] + k_out, out_j[5] + k_out};
@@ -225,6 +234,67 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
   return k_out;
 }
 
+/// The joint term's two rows (residuals_kernels.hpp), in blocks as evaluateBlocked: A. the warp
+/// (shared by both rows); B. the depth lookups of the points inside the image, the points with
+/// finite depth samples moved to the front, then their intensity lookups; C. the photometric
+/// and the depth rows of those points.
+size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, float* out_r, float* const* out_j,
+                            float* out_r2, float* const* out_j2, int32_t* out_point) {
+  constexpr int kBlock = 128;
+  const float* Rm = in.R;
+  const float fx = in.fx, fy = in.fy;
+  size_t k_out = 0;
+
+  alignas(64) float U[kBlock], V[kBlock], PX[kBlock], PY[kBlock], PZ[kBlock];
+  alignas(64) int valid[kBlock];
+  alignas(64) int idx[kBlock];
+  alignas(64) float S0[kBlock], SU[kBlock], SV[kBlock], SZ[kBlock], SZU[kBlock], SZV[kBlock];
+  alignas(64) float CU[kBlock], CV[kBlock];
+  alignas(64) float CX[kBlock], CY[kBlock], CZ[kBlock], CPX[kBlock], CPY[kBlock], CPZ[kBlock], CI[kBlock];
+
+  for (size_t s = begin; s < end; s += kBlock) {
+    const int n = end - s < static_cast<size_t>(kBlock) ? static_cast<int>(end - s) : kBlock;
+    const float* X = in.x + s;
+    const float* Y = in.y + s;
+    const float* Z = in.z + s;
+    const float* I1 = in.intensity + s;
+    const int m = warpBlock(in, X, Y, Z, n, PX, PY, PZ, U, V, valid, idx);
+    sampleTexels(in.depth_texels, in.depth_stride, U, V, idx, m, fx, fy, SZ, SZU, SZV);
+    int q = 0;
+    for (int k = 0; k < m; ++k) {
+      const int l = idx[k];
+      if (!(finite(SZ[k]) && finite(SZU[k]) && finite(SZV[k]))) continue;
+      idx[q] = l;
+      SZ[q] = SZ[k];
+      SZU[q] = SZU[k];
+      SZV[q] = SZV[k];
+      CU[q] = U[l];
+      CV[q] = V[l];
+      CX[q] = X[l];
+      CY[q] = Y[l];
+      CZ[q] = Z[l];
+      CPX[q] = PX[l];
+      CPY[q] = PY[l];
+      CPZ[q] = PZ[l];
+      CI[q] = I1[l];
+      ++q;
+    }
+    sampleTexels(in.texels, in.stride, CU, CV, nullptr, q, fx, fy, S0, SU, SV);
+    float* const r = out_r + k_out;
+    jacobianPhase<false>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, in.gain, in.offset, r, out_j[0] + k_out,
+                         out_j[1] + k_out, out_j[2] + k_out, out_j[3] + k_out, out_j[4] + k_out, out_j[5] + k_out,
+                         nullptr);
+    if (out_r2)
+      jacobianPhase<true>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SZ, SZU, SZV, in.gain, in.offset, out_r2 + k_out,
+                          out_j2[0] + k_out, out_j2[1] + k_out, out_j2[2] + k_out, out_j2[3] + k_out,
+                          out_j2[4] + k_out, out_j2[5] + k_out, nullptr);
+    int32_t* const pt = out_point + k_out;
+    for (int k = 0; k < q; ++k) pt[k] = static_cast<int32_t>(s) + idx[k];
+    k_out += static_cast<size_t>(q);
+  }
+  return k_out;
+}
+
 }  // namespace
 
 size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
@@ -235,6 +305,11 @@ size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, fl
 size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                      float* i1) {
   return evaluateBlocked<true>(in, begin, end, r, j, point, i1);
+}
+
+size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
+                     float* const* j2, int32_t* point) {
+  return evaluateJointBlocked(in, begin, end, r, j, r2, j2, point);
 }
 
 }  // namespace DENSEVO_ROWS_NAMESPACE

@@ -62,9 +62,9 @@ Whitening whitening(const BivariateScale& s);
 /// Sigma with the information of the depth row scaled by k (> 0): zz / k, iz / sqrt(k).
 BivariateScale discountDepth(BivariateScale s, double k);
 
-/// Sums over n pairs of w_i r_i r_i^T at the whitening W (w_i = (nu + dof) / (nu + |e_i|^2)):
-/// out = (sum w r_I^2, sum w r_I r_Z, sum w r_Z^2).
-void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[3]);
+/// Sums over n pairs of w_i r_i r_i^T at the whitening W (w_i = (nu + dof) / (nu + |e_i|^2))
+/// and of the weights: out = (sum w r_I^2, sum w r_I r_Z, sum w r_Z^2, sum w).
+void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[4]);
 
 /// Robust cost term_weight * sum_i (nu + dof) / 2 * log(1 + |e_i|^2 / nu), the negative
 /// log-likelihood of the t up to terms that depend on Sigma only.
@@ -89,13 +89,16 @@ struct BivariateScaleOptions {
   float min_informative_z = 1e-4f; ///< sqrt(zz) below this: the depth row is dropped
 };
 
-/// Sigma = 1/n sum_i w_i r_i r_i^T iterated from `start` (valid) to its fixed point; `pass(W, out)`
-/// forms the sums of bivariateScalePass over all n pairs at W.
+/// The fixed point Sigma = 1/n sum_i w_i r_i r_i^T (the maximum-likelihood scale), iterated from
+/// `start` (valid) as Sigma' = sum_i w_i r_i r_i^T / sum_i w_i, which has the same fixed point
+/// and converges faster; `pass(W, out)` forms the four sums of bivariateScalePass over all n
+/// pairs at W.
 BivariateScale iterateBivariateScale(std::size_t n, BivariateScale start, const BivariateScaleOptions& o,
                                      const std::function<void(const Whitening&, double*)>& pass);
 
-/// A robust start of the iteration: diag((1.4826 MAD(r_I))^2, (1.4826 MAD(r_Z))^2), floored.
-/// `scratch` is working memory.
+/// A robust start of the iteration: diag(s_I^2, s_Z^2), floored, with s the start of the
+/// univariate t of each row (studentTScaleStart: 1.4826 MAD of an evenly strided subsample of at
+/// most 1024 residuals, or the mean |r| when that is 0). `scratch` is working memory.
 BivariateScale bivariateScaleStart(const float* rI, const float* rZ, std::size_t n, const BivariateScaleOptions& o,
                                    std::vector<float>& scratch);
 
