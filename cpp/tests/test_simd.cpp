@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <functional>
+#include <random>
 #include <stdexcept>
 #include <vector>
 
@@ -405,7 +406,9 @@ TEST(Kernels, JointRowsAreTheSingleTermsRowsOnBothKernelSets) {
         bad += !close(j0.j[d][k], photo.j[d][a], sp[d]);
         bad += !close(j1.j[d][k], depth.j[d][b], sd[d]);
       }
-      if (k > 0) ASSERT_LT(j0.point[k - 1], j0.point[k]);  // in the order of the points
+      if (k > 0) {
+        ASSERT_LT(j0.point[k - 1], j0.point[k]);  // in the order of the points
+      }
     }
     EXPECT_EQ(bad, 0);
   }
@@ -591,6 +594,62 @@ TEST(Kernels, StudentTScalePassIsBitIdenticalOnBothKernelSets) {
       EXPECT_GT(g, 1.0);  // the large residual alone contributes 1
       EXPECT_LT(g, static_cast<double>(r.size()) + 1e-9);
     }
+  }
+}
+
+TEST(Kernels, BivariatePassesAreBitIdenticalOnBothKernelSets) {
+  SKIP_WITHOUT_AVX2();
+  // Pairs of the joint term with t-like tails and a correlated depth row; 2500 pairs: more than
+  // one block of 1024, and a tail that is not a multiple of 16.
+  std::mt19937 rng(11);
+  std::normal_distribution<float> g(0.f, 1.f);
+  std::chi_squared_distribution<float> chi(5.f);
+  const std::size_t n = 2500;
+  std::vector<float> rI(n), rZ(n), JI[6], JZ[6];
+  for (int k = 0; k < 6; ++k) {
+    JI[k].resize(n);
+    JZ[k].resize(n);
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    const float s = std::sqrt(chi(rng) / 5.f), u = g(rng), v = g(rng);
+    rI[i] = 0.03f * u / s;
+    rZ[i] = (0.004f * u + 0.01f * v) / s;
+    for (int k = 0; k < 6; ++k) {
+      JI[k][i] = g(rng);
+      JZ[k][i] = 0.1f * g(rng);
+    }
+  }
+  BivariateScale S;
+  S.ii = 9e-4;
+  S.iz = 3e-5;
+  S.zz = 1.2e-4;
+  for (bool depth : {true, false}) {
+    SCOPED_TRACE(depth ? "both rows" : "photometric row only");
+    S.depth = depth;
+    const Whitening W = whitening(S);
+    const float* ji[6] = {JI[0].data(), JI[1].data(), JI[2].data(), JI[3].data(), JI[4].data(), JI[5].data()};
+    const float* jz[6] = {JZ[0].data(), JZ[1].data(), JZ[2].data(), JZ[3].data(), JZ[4].data(), JZ[5].data()};
+    auto run = [&] {
+      struct Out {
+        double sums[4];
+        double cost;
+        NormalEquations ne;
+      } o;
+      bivariateScalePass(rI.data(), rZ.data(), n, W, 5.f, o.sums);
+      o.cost = bivariateCost(rI.data(), rZ.data(), n, W, 5.f, 0.7);
+      accumulateBivariate(rI.data(), ji, rZ.data(), jz, n, W, 5.f, 0.7, o.ne);
+      return o;
+    };
+    const auto go = withKernels(KernelSet::kGeneric, run);
+    const auto ao = withKernels(KernelSet::kAvx2Fma, run);
+    EXPECT_EQ(0, std::memcmp(go.sums, ao.sums, sizeof(go.sums)));
+    EXPECT_EQ(0, std::memcmp(&go.cost, &ao.cost, sizeof(go.cost)));
+    EXPECT_TRUE(bitIdentical(go.ne, ao.ne));
+    // Not vacuous: the sums, the cost and the normal equations are those of real data.
+    EXPECT_GT(go.sums[3], 0.5 * n);
+    EXPECT_LT(go.sums[3], 1.5 * n);
+    EXPECT_GT(go.cost, 0.0);
+    EXPECT_GT(go.ne.H.diagonal().minCoeff(), 0.0);
   }
 }
 

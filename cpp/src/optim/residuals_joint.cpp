@@ -6,11 +6,34 @@
 
 #include "densevo/optim/accumulate.hpp"
 #include "densevo/robust/robust.hpp"
+#include "densevo/simd/dispatch.hpp"
+#include "densevo/simd/simd.hpp"
+
+#include <stdint.h>
+#include <string.h>
 
 #include <algorithm>
 #include <cmath>
 
+#include "bivariate_kernels.hpp"
+
+#define DENSEVO_ROWS_NAMESPACE generic
+#include "bivariate_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE
+
 namespace densevo {
+namespace {
+
+/// The three passes of the bivariate t (bivariate_rows.inc; the generic set is that source
+/// compiled for the build's baseline).
+const simd::Kernel<kernels::BivariateScalePassFn> kBivariateScalePass{
+    &kernels::generic::bivariateScalePass, DENSEVO_AVX2_KERNEL(kernels::avx2::bivariateScalePass)};
+const simd::Kernel<kernels::BivariateLogSumFn> kBivariateLogSum{
+    &kernels::generic::bivariateLogSum, DENSEVO_AVX2_KERNEL(kernels::avx2::bivariateLogSum)};
+const simd::Kernel<kernels::BivariateWeighFn> kBivariateWeigh{&kernels::generic::bivariateWeigh,
+                                                              DENSEVO_AVX2_KERNEL(kernels::avx2::bivariateWeigh)};
+
+}  // namespace
 
 // ---- The bivariate t -------------------------------------------------------------------------
 
@@ -40,98 +63,31 @@ BivariateScale discountDepth(BivariateScale s, double k) {
 }
 
 void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[4]) {
-  constexpr int L = 16;
-  const float a = W.a, b = W.b, c = W.c, num = nu + W.dof;
-  double sii = 0, siz = 0, szz = 0, sw = 0;
-  std::size_t i = 0;
-  while (i < n) {
-    // Blocks of at most 1024 pairs summed in float lanes, then in double.
-    const std::size_t e = std::min(n, i + 1024);
-    alignas(64) float lii[L] = {}, liz[L] = {}, lzz[L] = {}, lw[L] = {};
-    for (; i + L <= e; i += L) {
-      for (int l = 0; l < L; ++l) {
-        const float x = rI[i + l], y = rZ[i + l];
-        const float e1 = a * x + b * y, e2 = c * y;
-        const float w = num / (nu + e1 * e1 + e2 * e2);
-        lii[l] += w * x * x;
-        liz[l] += w * x * y;
-        lzz[l] += w * y * y;
-        lw[l] += w;
-      }
-    }
-    for (; i < e; ++i) {
-      const float x = rI[i], y = rZ[i];
-      const float e1 = a * x + b * y, e2 = c * y;
-      const float w = num / (nu + e1 * e1 + e2 * e2);
-      lii[0] += w * x * x;
-      liz[0] += w * x * y;
-      lzz[0] += w * y * y;
-      lw[0] += w;
-    }
-    for (int l = 0; l < L; ++l) {
-      sii += lii[l];
-      siz += liz[l];
-      szz += lzz[l];
-      sw += lw[l];
-    }
-  }
-  out[0] = sii;
-  out[1] = siz;
-  out[2] = szz;
-  out[3] = sw;
+  kBivariateScalePass.get()(rI, rZ, n, W.a, W.b, W.c, nu, nu + W.dof, out);
 }
 
 double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
                      double term_weight) {
-  constexpr int L = 16;
-  const float a = W.a, b = W.b, c = W.c, inv_nu = 1.f / nu;
-  alignas(64) float lanes[L] = {};
-  std::size_t i = 0;
-  for (; i + L <= n; i += L)
-    for (int l = 0; l < L; ++l) {
-      const float x = rI[i + l], y = rZ[i + l];
-      const float e1 = a * x + b * y, e2 = c * y;
-      lanes[l] += kernels::logAtLeastOne(1.f + (e1 * e1 + e2 * e2) * inv_nu);  // vectorises
-    }
-  double s = 0;
-  for (int l = 0; l < L; ++l) s += lanes[l];
-  for (; i < n; ++i) {
-    const float x = rI[i], y = rZ[i];
-    const float e1 = a * x + b * y, e2 = c * y;
-    s += kernels::logAtLeastOne(1.f + (e1 * e1 + e2 * e2) * inv_nu);
-  }
+  const double s = kBivariateLogSum.get()(rI, rZ, n, W.a, W.b, W.c, 1.f / nu);
   return 0.5 * (nu + W.dof) * s * term_weight;
 }
 
 void accumulateBivariate(const float* rI, const float* const* JI, const float* rZ, const float* const* JZ,
                          std::size_t n, const Whitening& W, float nu, double term_weight, NormalEquations& ne) {
   constexpr std::size_t kBlock = 1024;
-  const float a = W.a, b = W.b, c = W.c, num = nu + W.dof, tw = static_cast<float>(term_weight);
+  const float num = nu + W.dof, tw = static_cast<float>(term_weight);
   const bool two = W.dof > 1;
+  const kernels::BivariateWeighFn weigh = kBivariateWeigh.get();
   alignas(64) float w[kBlock], wr1[kBlock], wr2[kBlock];
   alignas(64) float G1[6][kBlock], G2[6][kBlock];
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t m = std::min(kBlock, n - s);
     const float* x = rI + s;
     const float* y = rZ + s;
-    for (std::size_t i = 0; i < m; ++i) {  // vectorises
-      const float e1 = a * x[i] + b * y[i], e2 = c * y[i];
-      const float wi = tw * num / (nu + e1 * e1 + e2 * e2);
-      w[i] = wi;
-      wr1[i] = wi * e1;
-      wr2[i] = wi * e2;
-    }
-    // Whitened Jacobian rows: G1 = a J_I + b J_Z, G2 = c J_Z.
-    for (int k = 0; k < 6; ++k) {
-      const float* __restrict ji = JI[k] + s;
-      const float* __restrict jz = JZ[k] + s;
-      float* __restrict g1 = G1[k];
-      float* __restrict g2 = G2[k];
-      for (std::size_t i = 0; i < m; ++i) {
-        g1[i] = a * ji[i] + b * jz[i];
-        g2[i] = c * jz[i];
-      }
-    }
+    // The weights and the whitened Jacobian rows G1 = a J_I + b J_Z, G2 = c J_Z.
+    const float* ji[6] = {JI[0] + s, JI[1] + s, JI[2] + s, JI[3] + s, JI[4] + s, JI[5] + s};
+    const float* jz[6] = {JZ[0] + s, JZ[1] + s, JZ[2] + s, JZ[3] + s, JZ[4] + s, JZ[5] + s};
+    weigh(x, y, ji, jz, m, W.a, W.b, W.c, nu, num, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock);
     float packed[27] = {};
     const float* J1[6] = {G1[0], G1[1], G1[2], G1[3], G1[4], G1[5]};
     accumulateWeightedBlock(w, wr1, J1, m, packed);

@@ -18,6 +18,15 @@ using namespace simd::DENSEVO_SIMD_ISA;
 /// False for infinities and NaN (x - x is NaN for both).
 inline bool finite(float x) { return x - x == 0.f; }
 
+/// A hint to bring the cache line of p in (nothing where the compiler has no such builtin).
+inline void prefetch(const float* p) {
+#if defined(__GNUC__) || defined(__clang__)
+  __builtin_prefetch(p);
+#else
+  (void)p;
+#endif
+}
+
 /// Bilinear lookups at (U[i], V[i]) for i = idx[k] (i = k when idx is null), k < m, all inside
 /// the image: channel 0 to S0[k], channels 1 and 2 times fx and fy to SU[k] and SV[k]. The two
 /// texels of a row are one 8-float load, so a lookup is two loads, two multiplies, one
@@ -259,6 +268,15 @@ size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, f
     const float* Z = in.z + s;
     const float* I1 = in.intensity + s;
     const int m = warpBlock(in, X, Y, Z, n, PX, PY, PZ, U, V, valid, idx);
+    // The intensity texels of the block are requested before the depth lookups, so that their
+    // cache misses overlap those of the depth image instead of following them.
+    for (int k = 0; k < m; ++k) {
+      const int l = idx[k];
+      const float* t0 = in.texels + 4 * (static_cast<ptrdiff_t>(static_cast<int>(V[l])) * in.stride +
+                                         static_cast<int>(U[l]));
+      prefetch(t0);
+      prefetch(t0 + 4 * in.stride);
+    }
     sampleTexels(in.depth_texels, in.depth_stride, U, V, idx, m, fx, fy, SZ, SZU, SZV);
     int q = 0;
     for (int k = 0; k < m; ++k) {

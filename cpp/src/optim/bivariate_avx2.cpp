@@ -1,0 +1,17 @@
+// AVX2 kernels of residuals_joint.cpp (see bivariate_kernels.hpp). Compiled with -mavx2 -mfma
+// and called only on CPUs that have them (simd/dispatch.hpp); includes nothing but the SIMD
+// header and C headers (see pyramid_avx2.cpp).
+#include "bivariate_kernels.hpp"
+
+#include "densevo/simd/simd.hpp"
+
+#include <stdint.h>
+#include <string.h>
+
+#if !DENSEVO_SIMD_HAVE_AVX2
+#error "bivariate_avx2.cpp must be compiled with -mavx2 -mfma"
+#endif
+
+#define DENSEVO_ROWS_NAMESPACE avx2
+#include "bivariate_rows.inc"
+#undef DENSEVO_ROWS_NAMESPACE

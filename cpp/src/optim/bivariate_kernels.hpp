@@ -1,0 +1,50 @@
+/// @file bivariate_kernels.hpp
+/// Signatures of the dispatched kernels of residuals_joint.cpp, the passes of the bivariate t
+/// over the whitened pairs e1 = a r_I + b r_Z, e2 = c r_Z (raw pointers and C types only:
+/// included by bivariate_avx2.cpp, see simd/simd.hpp). Written once in bivariate_rows.inc as
+/// plain loops of float multiplies, adds and divides (no fusion: the build turns contraction
+/// off), which both kernel sets vectorise to the same bits.
+#pragma once
+
+#include <stddef.h>
+
+namespace densevo {
+namespace kernels {
+
+/// The scale pass (residuals_joint.hpp, bivariateScalePass) with w = num / (nu + e1^2 + e2^2):
+/// out[0..3] = sums of w r_I^2, w r_I r_Z, w r_Z^2 and w over the n pairs, summed in 16 float
+/// lanes per block of 1024 pairs and then in double.
+using BivariateScalePassFn = void (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu,
+                                      float num, double* out);
+
+/// Sum over the n pairs of log(1 + (e1^2 + e2^2) inv_nu) (the fast logarithm of
+/// robust_losses.inc), in 16 float lanes and then in double, the tail in double.
+using BivariateLogSumFn = double (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c,
+                                     float inv_nu);
+
+/// The weights and whitened rows of a block of m pairs: w[i] = tw num / (nu + e1^2 + e2^2),
+/// wr1[i] = w[i] e1, wr2[i] = w[i] e2, and the whitened Jacobian columns G1[k][i] =
+/// a JI[k][i] + b JZ[k][i], G2[k][i] = c JZ[k][i] (G1 and G2: 6 arrays of ld floats each).
+using BivariateWeighFn = void (*)(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ,
+                                  size_t m, float a, float b, float c, float nu, float num, float tw, float* w,
+                                  float* wr1, float* wr2, float* G1, float* G2, size_t ld);
+
+namespace generic {
+void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
+                        double* out);
+double bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float inv_nu);
+void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
+                    float b, float c, float nu, float num, float tw, float* w, float* wr1, float* wr2, float* G1,
+                    float* G2, size_t ld);
+}  // namespace generic
+namespace avx2 {
+void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
+                        double* out);
+double bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float inv_nu);
+void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
+                    float b, float c, float nu, float num, float tw, float* w, float* wr1, float* wr2, float* G1,
+                    float* G2, size_t ld);
+}  // namespace avx2
+
+}  // namespace kernels
+}  // namespace densevo
