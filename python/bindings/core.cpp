@@ -2,6 +2,7 @@
 // re-exported by the pure-Python package densevo; see python/densevo/__init__.py.
 #include "densevo/camera/pinhole.hpp"
 #include "densevo/lie/se3.hpp"
+#include "densevo/odometry/depth_check.hpp"
 #include "densevo/odometry/frame.hpp"
 #include "densevo/optim/align.hpp"
 #include "densevo/parallel/buffer_cache.hpp"
@@ -611,4 +612,19 @@ NB_MODULE(_core, m) {
         "`ok` says that the photometric tests passed (convergence, the inlier share); it does not compare the "
         "estimate with the current frame's depth: densevo.Odometry adds that check "
         "(densevo.depth_check.depth_agreement) and retries doubtful alignments from turned guesses.");
+
+  m.def("_depth_agreement",
+        [](const RgbdFrame& reference, const RgbdFrame& current, nb::handle T_cur_ref, int level, double tolerance,
+           double tolerance_abs) {
+          const Matrix4d T = fixedMatrix<4, 4>(T_cur_ref, "T_cur_ref");
+          DepthAgreement d;
+          {
+            nb::gil_scoped_release release;
+            d = depthAgreement(reference, current, T, level, tolerance, tolerance_abs);
+          }
+          return nb::make_tuple(d.share, d.compared);
+        },
+        "reference"_a, "current"_a, "T_cur_ref"_a, "level"_a, "tolerance"_a, "tolerance_abs"_a,
+        "The depth check's share and count at one pyramid level (densevo.depth_check.depth_agreement "
+        "documents the rule and is the public entry point).");
 }

@@ -16,7 +16,7 @@ from typing import Tuple
 
 import numpy as np
 
-from ._core import RgbdFrame
+from ._core import RgbdFrame, _depth_agreement
 from .errors import InputError
 
 __all__ = ["DEPTH_CHECK_MIN_POINTS", "depth_agreement"]
@@ -47,7 +47,8 @@ def depth_agreement(
     is within ``tolerance_abs + tolerance * z`` of the measured one (NaN when none is
     compared). The tolerance covers Kinect noise (about 1.5 % at 4 m), the averaging of depth
     on coarse levels and a little occlusion; a wrong motion sends most points to the wrong
-    surface. Both frames must have the same size.
+    surface. Both frames must have the same size. Computed in double precision by the core
+    (``depthAgreement``, cpp/include/densevo/odometry/depth_check.hpp).
     """
     if reference.width != current.width or reference.height != current.height:
         raise InputError("depth_agreement: the frames differ in size")
@@ -55,28 +56,7 @@ def depth_agreement(
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InputError("depth_agreement: T_cur_ref must be a finite 4x4 matrix")
     level = _check_level(reference)
-    cam = reference.camera.at_level(level)
-    z_ref = reference.depth(level)
-    z_cur = current.depth(level)
-    h, w = z_ref.shape
-    v, u = np.nonzero(np.isfinite(z_ref))
-    z = z_ref[v, u].astype(np.float64)
-    p = np.stack(((u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z))
-    q = T[:3, :3] @ p + T[:3, 3:4]
-    front = q[2] > 1e-6
-    q = q[:, front]
-    with np.errstate(invalid="ignore", over="ignore"):
-        uq = np.rint(cam.fx * q[0] / q[2] + cam.cx)
-        vq = np.rint(cam.fy * q[1] / q[2] + cam.cy)
-    inside = (uq >= 0) & (uq <= w - 1) & (vq >= 0) & (vq <= h - 1)
-    measured = z_cur[vq[inside].astype(np.intp), uq[inside].astype(np.intp)]
-    predicted = q[2][inside]
-    valid = np.isfinite(measured)
-    measured, predicted = measured[valid], predicted[valid]
-    compared = int(measured.size)
-    if compared == 0:
-        return float("nan"), 0
-    agree = np.abs(predicted - measured) <= tolerance_abs + tolerance * predicted
-    return float(np.count_nonzero(agree)) / compared, compared
+    share, compared = _depth_agreement(reference, current, T, level, float(tolerance), float(tolerance_abs))
+    return float(share), int(compared)
 
 
