@@ -23,6 +23,9 @@ CONFIGS = {
     "photometric": {},
     "joint, k = 0.1": {"joint_depth": True, "joint_depth_information": 0.1},
     "separate gw = 0.1": {"geometric_weight": 0.1},
+    "joint, k = 0.1, slope 2": {"joint_depth": True, "joint_depth_information": 0.1, "joint_max_depth_slope": 2.0},
+    "joint, k = 0.4, 1/4": {"joint_depth": True, "joint_depth_information": 0.4, "joint_depth_stride": 4,
+                             "joint_max_depth_slope": 2.0},
 }
 
 
@@ -51,7 +54,7 @@ def main(argv) -> None:
     base = float(np.median(times["photometric"]))
     for name, values in times.items():
         med = float(np.median(values))
-        print(f"{name:20s} median {med:7.2f} ms  (n={len(values)})  ratio {med / base:.2f}")
+        print(f"{name:24s} median {med:7.2f} ms  (n={len(values)})  ratio {med / base:.2f}")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
 #include <random>
 
 using namespace densevo;
@@ -169,6 +171,10 @@ TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
       JI[k][i] = g(rng);
       JZ[k][i] = 0.3f * g(rng);
     }
+    if (i % 7 == 3) {  // no depth row: NaN and a zero Jacobian (residuals_joint.hpp)
+      rZ[i] = std::numeric_limits<float>::quiet_NaN();
+      for (int k = 0; k < 6; ++k) JZ[k][i] = 0.f;
+    }
   }
   BivariateScale s;
   s.ii = 4e-4;
@@ -192,6 +198,15 @@ TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
       J(0, k) = JI[k][i];
       J(1, k) = JZ[k][i];
     }
+    if (std::isnan(rZ[i])) {
+      // The marginal of the photometric row: a univariate t with scale ii.
+      const double m = double(rI[i]) * rI[i] / s.ii;
+      const double w = 2.0 * (5.0 + 1.0) / (5.0 + m);
+      H += w * J.row(0).transpose() * J.row(0) / s.ii;
+      b += w * J.row(0).transpose() * double(rI[i]) / s.ii;
+      cost += 2.0 * 0.5 * 6.0 * std::log1p(m / 5.0);
+      continue;
+    }
     const Eigen::Vector2d r(rI[i], rZ[i]);
     const double m = r.dot(Si * r);
     const double w = 2.0 * (5.0 + 2.0) / (5.0 + m);  // term weight 2
@@ -210,6 +225,75 @@ TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
   for (std::size_t i = 0; i < n; ++i)
     for (int k = 0; k < 6; ++k) bs(k) += static_cast<double>(gI[i]) * JI[k][i] + static_cast<double>(gZ[i]) * JZ[k][i];
   EXPECT_LT((bs - b).norm(), 1e-4 * b.norm());
+  // The scale pass counts the pairs with a depth row only.
+  double sums[4];
+  bivariateScalePass(rI.data(), rZ.data(), n, W, 5.f, sums);
+  double want[4] = {0, 0, 0, 0};
+  std::size_t pairs = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (std::isnan(rZ[i])) continue;
+    ++pairs;
+    const Eigen::Vector2d r(rI[i], rZ[i]);
+    const double w = 7.0 / (5.0 + r.dot(Si * r));
+    want[0] += w * r(0) * r(0);
+    want[1] += w * r(0) * r(1);
+    want[2] += w * r(1) * r(1);
+    want[3] += w;
+  }
+  for (int k = 0; k < 4; ++k) EXPECT_NEAR(sums[k] / want[k], 1.0, 1e-4) << k;
+  EXPECT_LT(pairs, n * 9 / 10);  // not vacuous: the missing rows are left out
+}
+
+TEST(JointTerm, TheDepthRowFollowsItsStrideAndSlopeLimit) {
+  FramePair p(0.5);
+  const LevelContext c = context(p, 0);
+  const std::size_t n = c.ref->size();
+  const Eigen::Matrix3f R = p.T_cur_ref.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t = p.T_cur_ref.translation().cast<float>();
+  auto rows = [&](const PhotometricDepthResidual& term, ResidualBuffer& b0, ResidualBuffer& b1) {
+    b0.reserve(n);
+    b1.reserve(n);
+    ResidualBuffer* out[2] = {&b0, &b1};
+    return term.evaluateRows(c, R, t, 0, n, out, 0);
+  };
+  ResidualBuffer a0, a1, s0, s1, l0, l1;
+  const std::size_t na = rows(PhotometricDepthResidual(), a0, a1);
+  const std::size_t ns = rows(PhotometricDepthResidual(3), s0, s1);
+  const std::size_t nl = rows(PhotometricDepthResidual(1, 0.5f), l0, l1);
+  // The points and the photometric row do not depend on the depth row's rule.
+  ASSERT_EQ(na, ns);
+  ASSERT_EQ(na, nl);
+  std::size_t defined = 0, strided = 0, limited = 0;
+  for (std::size_t k = 0; k < na; ++k) {
+    ASSERT_EQ(a0.point[k], s0.point[k]);
+    ASSERT_EQ(a0.r[k], s0.r[k]);
+    ASSERT_EQ(a0.r[k], l0.r[k]);
+    const bool has = !std::isnan(a1.r[k]);
+    defined += has;
+    // Stride 3: the depth row where it is defined and the point's index is a multiple of 3.
+    const bool want_s = has && a0.point[k] % 3 == 0;
+    ASSERT_EQ(!std::isnan(s1.r[k]), want_s) << k;
+    if (want_s) {
+      ASSERT_EQ(s1.r[k], a1.r[k]);
+    }
+    strided += want_s;
+    limited += !std::isnan(l1.r[k]);
+    if (!std::isnan(l1.r[k])) {
+      ASSERT_EQ(l1.r[k], a1.r[k]);
+    }
+    for (int d = 0; d < 6; ++d) {
+      if (!want_s) {
+        ASSERT_EQ(s1.j[d][k], 0.f);
+      }
+      if (std::isnan(l1.r[k])) {
+        ASSERT_EQ(l1.j[d][k], 0.f);
+      }
+    }
+  }
+  EXPECT_GT(defined, na / 2);
+  EXPECT_NEAR(static_cast<double>(strided) / defined, 1.0 / 3.0, 0.05);
+  EXPECT_LT(limited, defined);  // the box's edges are steeper than 0.5
+  EXPECT_GT(limited, defined / 4);
 }
 
 TEST(JointTerm, AlignmentRecoversKnownMotion) {
@@ -257,6 +341,16 @@ TEST(JointTerm, OptionsAreValidated) {
   opt.geometric_weight = 0;
   opt.joint_nu = 0;
   EXPECT_THROW(opt.validate(), std::invalid_argument);
+  opt.joint_nu = 5;
+  opt.joint_depth_stride = 0;
+  EXPECT_THROW(opt.validate(), std::invalid_argument);
+  opt.joint_depth_stride = 4;
+  opt.joint_max_depth_slope = -1;
+  EXPECT_THROW(opt.validate(), std::invalid_argument);
+  opt.joint_max_depth_slope = std::numeric_limits<float>::infinity();
+  EXPECT_THROW(opt.validate(), std::invalid_argument);
+  opt.joint_max_depth_slope = 2;
+  EXPECT_NO_THROW(opt.validate());
 }
 
 TEST(JointTerm, BothRowsEnterTheNormalEquations) {

@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <functional>
+#include <limits>
 #include <random>
 #include <stdexcept>
 #include <vector>
@@ -349,7 +350,8 @@ TEST(Kernels, TexelLookupsAgreeToFloatRounding) {
 
 TEST(Kernels, JointRowsAreTheSingleTermsRowsOnBothKernelSets) {
   // The joint kernel shares the single terms' warp, lookups and rows: on each kernel set, its
-  // points are those valid for both single terms, and its two rows are theirs at those points
+  // points are the photometric term's, its first row is the photometric one, and its second row
+  // the depth term's where that term has the point and NaN (with a zero Jacobian) elsewhere
   // (within the rounding of a multiply-add, which a point's place in a group of eight may change).
   const RawView rv(320, 240, kViewA), cv(320, 240, kViewB);
   const PinholeCamera cam = test::testCamera(320, 240);
@@ -377,7 +379,7 @@ TEST(Kernels, JointRowsAreTheSingleTermsRowsOnBothKernelSets) {
     for (std::size_t k = 0; k < depth.count; ++k) at_depth[static_cast<std::size_t>(depth.point[k])] = static_cast<long>(k);
     std::size_t both = 0;
     for (std::size_t i = 0; i < n; ++i) both += at_photo[i] >= 0 && at_depth[i] >= 0;
-    ASSERT_EQ(j0.count, both);
+    ASSERT_EQ(j0.count, photo.count);
     ASSERT_GT(both, n / 2);
     ASSERT_LT(both, photo.count);  // not vacuous: some points have no depth where they land
     auto close = [](float x, float y, float scale) { return std::abs(double(x) - double(y)) <= 1e-5 * scale; };
@@ -398,17 +400,20 @@ TEST(Kernels, JointRowsAreTheSingleTermsRowsOnBothKernelSets) {
       const std::size_t i = static_cast<std::size_t>(j0.point[k]);
       ASSERT_EQ(j1.point[k], j0.point[k]);
       ASSERT_GE(at_photo[i], 0);
-      ASSERT_GE(at_depth[i], 0);
-      const std::size_t a = static_cast<std::size_t>(at_photo[i]), b = static_cast<std::size_t>(at_depth[i]);
-      bad += !close(j0.r[k], photo.r[a], sp[6]);
-      bad += !close(j1.r[k], depth.r[b], sd[6]);
-      for (int d = 0; d < 6; ++d) {
-        bad += !close(j0.j[d][k], photo.j[d][a], sp[d]);
-        bad += !close(j1.j[d][k], depth.j[d][b], sd[d]);
-      }
       if (k > 0) {
         ASSERT_LT(j0.point[k - 1], j0.point[k]);  // in the order of the points
       }
+      const std::size_t a = static_cast<std::size_t>(at_photo[i]);
+      bad += !close(j0.r[k], photo.r[a], sp[6]);
+      for (int d = 0; d < 6; ++d) bad += !close(j0.j[d][k], photo.j[d][a], sp[d]);
+      if (at_depth[i] < 0) {
+        bad += !std::isnan(j1.r[k]);
+        for (int d = 0; d < 6; ++d) bad += j1.j[d][k] != 0.f;
+        continue;
+      }
+      const std::size_t b = static_cast<std::size_t>(at_depth[i]);
+      bad += !close(j1.r[k], depth.r[b], sd[6]);
+      for (int d = 0; d < 6; ++d) bad += !close(j1.j[d][k], depth.j[d][b], sd[d]);
     }
     EXPECT_EQ(bad, 0);
   }
@@ -617,6 +622,10 @@ TEST(Kernels, BivariatePassesAreBitIdenticalOnBothKernelSets) {
     for (int k = 0; k < 6; ++k) {
       JI[k][i] = g(rng);
       JZ[k][i] = 0.1f * g(rng);
+    }
+    if (i % 9 == 4) {  // no depth row (residuals_joint.hpp)
+      rZ[i] = std::numeric_limits<float>::quiet_NaN();
+      for (int k = 0; k < 6; ++k) JZ[k][i] = 0.f;
     }
   }
   BivariateScale S;

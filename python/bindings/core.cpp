@@ -505,6 +505,12 @@ NB_MODULE(_core, m) {
       .def_rw("joint_nu", &AlignOptions::joint_nu, "Degrees of freedom of the joint term's bivariate t.")
       .def_rw("joint_depth_points", &AlignOptions::joint_depth_points,
               "The joint term also evaluates the depth term's points (pixels with a depth gradient).")
+      .def_rw("joint_depth_stride", &AlignOptions::joint_depth_stride,
+              "The joint term's depth row on every k-th reference point only (>= 1); the other points "
+              "count under the marginal t of their photometric row.")
+      .def_rw("joint_max_depth_slope", &AlignOptions::joint_max_depth_slope,
+              "No depth row where the current depth's slope |dZ/du| f / Z exceeds this (depth edges, "
+              "grazing surfaces); 0: no limit.")
       .def_rw("joint_depth_information", &AlignOptions::joint_depth_information,
               "Factor in (0, 1] on the information of the joint term's depth row after its scale is "
               "estimated (spatially correlated depth errors).")

@@ -136,6 +136,9 @@ void AlignOptions::validate() const {
   if (!(joint_nu > 0) || !std::isfinite(joint_nu)) bad("joint_nu: expected a finite value > 0");
   if (!(joint_depth_information > 0 && joint_depth_information <= 1))
     bad("joint_depth_information: expected a value in (0, 1]");
+  if (joint_depth_stride < 1) bad("joint_depth_stride: expected an integer >= 1");
+  if (!(joint_max_depth_slope >= 0) || !std::isfinite(joint_max_depth_slope))
+    bad("joint_max_depth_slope: expected a finite value >= 0 (0: no limit)");
   if (joint_depth && geometric_weight != 0)
     bad("geometric_weight: expected 0 with joint_depth (the joint term weighs the depth residual by its "
         "estimated scale)");

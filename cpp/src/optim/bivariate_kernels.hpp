@@ -11,39 +11,48 @@
 namespace densevo {
 namespace kernels {
 
-/// The scale pass (residuals_joint.hpp, bivariateScalePass) with w = num / (nu + e1^2 + e2^2):
-/// out[0..3] = sums of w r_I^2, w r_I r_Z, w r_Z^2 and w over the n pairs, summed in 16 float
-/// lanes per block of 1024 pairs and then in double.
+/// The pairs without a depth row hold r_Z = NaN (residuals_joint.hpp). With `two` (the depth
+/// row in use) such a pair is whitened by its marginal, e1 = a1 r_I, e2 = 0, with num1 = nu + 1
+/// degrees of freedom in the weight; without `two` every pair is (a = a1, b = c = 0: the
+/// photometric row alone) and r_Z is not read.
+
+/// The scale pass (residuals_joint.hpp, bivariateScalePass) over the pairs with a depth row (all
+/// without `two`), w = num / (nu + e1^2 + e2^2): out[0..3] = sums of w r_I^2, w r_I r_Z, w r_Z^2
+/// and w, summed in 16 float lanes per block of 1024 pairs and then in double.
 using BivariateScalePassFn = void (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu,
-                                      float num, double* out);
+                                      float num, int two, double* out);
 
-/// Sum over the n pairs of log(1 + (e1^2 + e2^2) inv_nu) (the fast logarithm of
-/// robust_losses.inc), in 16 float lanes and then in double, the tail in double.
-using BivariateLogSumFn = double (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c,
-                                     float inv_nu);
+/// Sums over the n pairs of log(1 + |e|^2 inv_nu) (the fast logarithm of robust_losses.inc), in
+/// 16 float lanes and then in double, the tail in double: out[0] over the pairs with a depth row,
+/// out[1] over the others.
+using BivariateLogSumFn = void (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1,
+                                   float inv_nu, int two, double* out);
 
-/// The weights and whitened rows of a block of m pairs: w[i] = tw num / (nu + e1^2 + e2^2),
-/// wr1[i] = w[i] e1, wr2[i] = w[i] e2, and the whitened Jacobian columns G1[k][i] =
-/// a JI[k][i] + b JZ[k][i], G2[k][i] = c JZ[k][i] (G1 and G2: 6 arrays of ld floats each).
+/// The weights and whitened rows of a block of m pairs: w[i] = tw num / (nu + e1^2 + e2^2)
+/// (num1 without a depth row), wr1[i] = w[i] e1, wr2[i] = w[i] e2, and the whitened Jacobian
+/// columns G1[k][i] = a JI[k][i] + b JZ[k][i] (a1 JI[k][i] without a depth row), G2[k][i] =
+/// c JZ[k][i] (G1 and G2: 6 arrays of ld floats each; JZ is 0 where the depth row is missing).
 using BivariateWeighFn = void (*)(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ,
-                                  size_t m, float a, float b, float c, float nu, float num, float tw, float* w,
-                                  float* wr1, float* wr2, float* G1, float* G2, size_t ld);
+                                  size_t m, float a, float b, float c, float a1, float nu, float num, float num1,
+                                  int two, float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld);
 
 namespace generic {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
-                        double* out);
-double bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float inv_nu);
+                        int two, double* out);
+void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
+                     int two, double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float nu, float num, float tw, float* w, float* wr1, float* wr2, float* G1,
-                    float* G2, size_t ld);
+                    float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
+                    float* wr1, float* wr2, float* G1, float* G2, size_t ld);
 }  // namespace generic
 namespace avx2 {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
-                        double* out);
-double bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float inv_nu);
+                        int two, double* out);
+void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
+                     int two, double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float nu, float num, float tw, float* w, float* wr1, float* wr2, float* G1,
-                    float* G2, size_t ld);
+                    float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
+                    float* wr1, float* wr2, float* G1, float* G2, size_t ld);
 }  // namespace avx2
 
 }  // namespace kernels

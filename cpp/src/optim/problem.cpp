@@ -41,7 +41,7 @@ std::vector<TermSpec> registeredTerms(const AlignOptions& o) {
     // The combined photometric + depth error of DVO-SLAM (Kerl et al., IROS 2013): one term, a
     // bivariate t with a jointly estimated 2x2 scale (residuals_joint.hpp).
     TermSpec joint;
-    joint.term = std::make_shared<PhotometricDepthResidual>();
+    joint.term = std::make_shared<PhotometricDepthResidual>(o.joint_depth_stride, o.joint_max_depth_slope);
     joint.weight = RobustWeight{WeightFunction::StudentT, o.joint_nu};
     joint.scale = o.scale;
     joint.scale.nu = o.joint_nu;

@@ -8,6 +8,7 @@
 
 #include "densevo/simd/dispatch.hpp"
 #include "densevo/simd/simd.hpp"
+#include <math.h>
 #include "residuals_kernels.hpp"
 
 #define DENSEVO_ROWS_NAMESPACE generic
@@ -98,6 +99,8 @@ std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const 
   const ImageView<const Texel4> dep = c.cur_depth->view();
   in.depth_texels = dep.data ? dep.data->c : nullptr;
   in.depth_stride = dep.stride;
+  in.depth_every = stride_;
+  in.max_depth_slope = max_slope_;
   ResidualBuffer& o0 = *out[0];
   ResidualBuffer* o1 = out[1];
   auto cols = [&](ResidualBuffer& b, float** j) {

@@ -5,6 +5,8 @@
 
 #include "densevo/simd/simd.hpp"
 
+#include <math.h>
+
 #if !DENSEVO_SIMD_HAVE_AVX2
 #error "residuals_avx2.cpp must be compiled with -mavx2 -mfma"
 #endif

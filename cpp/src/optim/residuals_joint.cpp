@@ -39,8 +39,9 @@ const simd::Kernel<kernels::BivariateWeighFn> kBivariateWeigh{&kernels::generic:
 
 Whitening whitening(const BivariateScale& s) {
   Whitening W;
+  W.a1 = static_cast<float>(1.0 / std::sqrt(s.ii));
   if (!s.depth) {
-    W.a = static_cast<float>(1.0 / std::sqrt(s.ii));
+    W.a = W.a1;
     W.dof = 1;
     return W;
   }
@@ -63,13 +64,14 @@ BivariateScale discountDepth(BivariateScale s, double k) {
 }
 
 void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[4]) {
-  kBivariateScalePass.get()(rI, rZ, n, W.a, W.b, W.c, nu, nu + W.dof, out);
+  kBivariateScalePass.get()(rI, rZ, n, W.a, W.b, W.c, nu, nu + W.dof, W.dof > 1, out);
 }
 
 double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
                      double term_weight) {
-  const double s = kBivariateLogSum.get()(rI, rZ, n, W.a, W.b, W.c, 1.f / nu);
-  return 0.5 * (nu + W.dof) * s * term_weight;
+  double s[2];
+  kBivariateLogSum.get()(rI, rZ, n, W.a, W.b, W.c, W.a1, 1.f / nu, W.dof > 1, s);
+  return 0.5 * ((nu + W.dof) * s[0] + (nu + 1.f) * s[1]) * term_weight;
 }
 
 void accumulateBivariate(const float* rI, const float* const* JI, const float* rZ, const float* const* JZ,
@@ -78,7 +80,7 @@ void accumulateBivariate(const float* rI, const float* const* JI, const float* r
   const float num = nu + W.dof, tw = static_cast<float>(term_weight);
   const bool two = W.dof > 1;
   const kernels::BivariateWeighFn weigh = kBivariateWeigh.get();
-  alignas(64) float w[kBlock], wr1[kBlock], wr2[kBlock];
+  alignas(64) float w[kBlock], wr1[kBlock], wr2[kBlock], w2[kBlock];
   alignas(64) float G1[6][kBlock], G2[6][kBlock];
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t m = std::min(kBlock, n - s);
@@ -87,13 +89,30 @@ void accumulateBivariate(const float* rI, const float* const* JI, const float* r
     // The weights and the whitened Jacobian rows G1 = a J_I + b J_Z, G2 = c J_Z.
     const float* ji[6] = {JI[0] + s, JI[1] + s, JI[2] + s, JI[3] + s, JI[4] + s, JI[5] + s};
     const float* jz[6] = {JZ[0] + s, JZ[1] + s, JZ[2] + s, JZ[3] + s, JZ[4] + s, JZ[5] + s};
-    weigh(x, y, ji, jz, m, W.a, W.b, W.c, nu, num, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock);
+    weigh(x, y, ji, jz, m, W.a, W.b, W.c, W.a1, nu, num, nu + 1.f, two, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock);
     float packed[27] = {};
     const float* J1[6] = {G1[0], G1[1], G1[2], G1[3], G1[4], G1[5]};
     accumulateWeightedBlock(w, wr1, J1, m, packed);
     if (two) {
-      const float* J2[6] = {G2[0], G2[1], G2[2], G2[3], G2[4], G2[5]};
-      accumulateWeightedBlock(w, wr2, J2, m, packed);
+      // The second whitened row is zero without a depth row: where most pairs have none
+      // (joint_depth_stride), the rows that have one are moved to the front first.
+      std::size_t m2 = 0;
+      for (std::size_t i = 0; i < m; ++i) m2 += y[i] == y[i];
+      if (2 * m2 < m) {
+        std::size_t k = 0;
+        for (std::size_t i = 0; i < m; ++i) {
+          if (!(y[i] == y[i])) continue;
+          w2[k] = w[i];
+          wr2[k] = wr2[i];
+          for (int d = 0; d < 6; ++d) G2[d][k] = G2[d][i];
+          ++k;
+        }
+        const float* J2[6] = {G2[0], G2[1], G2[2], G2[3], G2[4], G2[5]};
+        accumulateWeightedBlock(w2, wr2, J2, m2, packed);
+      } else {
+        const float* J2[6] = {G2[0], G2[1], G2[2], G2[3], G2[4], G2[5]};
+        accumulateWeightedBlock(w, wr2, J2, m, packed);
+      }
     }
     ne.addPacked(packed, bivariateCost(x, y, m, W, nu, term_weight), m);
   }
@@ -101,10 +120,20 @@ void accumulateBivariate(const float* rI, const float* const* JI, const float* r
 
 void bivariateScoreWeights(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
                            double term_weight, float* gI, float* gZ) {
-  // Sigma^-1 r = L e = (a e1, b e1 + c e2).
+  // Sigma^-1 r = L e = (a e1, b e1 + c e2); without a depth row (r_Z NaN) the marginal's
+  // a1^2 r_I and 0.
   const float a = W.a, b = W.b, c = W.c, num = nu + W.dof, tw = static_cast<float>(term_weight);
+  const bool two = W.dof > 1;
   for (std::size_t i = 0; i < n; ++i) {
-    const float e1 = a * rI[i] + b * rZ[i], e2 = c * rZ[i];
+    const float z = rZ[i];
+    if (two && !(z == z)) {
+      const float e1 = W.a1 * rI[i];
+      gI[i] = tw * (nu + 1.f) / (nu + e1 * e1) * W.a1 * e1;
+      gZ[i] = 0.f;
+      continue;
+    }
+    const float y = z == z ? z : 0.f;
+    const float e1 = a * rI[i] + b * y, e2 = c * y;
     const float wi = tw * num / (nu + e1 * e1 + e2 * e2);
     gI[i] = wi * a * e1;
     gZ[i] = wi * (b * e1 + c * e2);
@@ -203,7 +232,12 @@ BivariateScale bivariateScaleStart(const float* rI, const float* rZ, std::size_t
   // the fixed-point iteration needs no exact median).
   BivariateScale s;
   if (n == 0) return floored(s, o);
-  const double si = studentTScaleStart(rI, n, scratch), sz = studentTScaleStart(rZ, n, scratch);
+  // The depth row of the pairs that have one (r_Z not NaN).
+  std::vector<float> z;
+  z.reserve(n);
+  for (std::size_t i = 0; i < n; ++i)
+    if (rZ[i] == rZ[i]) z.push_back(rZ[i]);
+  const double si = studentTScaleStart(rI, n, scratch), sz = studentTScaleStart(z.data(), z.size(), scratch);
   s.ii = si * si;
   s.zz = sz * sz;
   s.iz = 0;

@@ -28,9 +28,12 @@ struct ResidualInput {
   float fx, fy, cx, cy, zmin;
   float gain, offset;  ///< photometric: r = (gain I1 + offset) - I2 (1 and 0: the plain residual)
   /// The joint term only: the current depth image of Texel4 (same size as `texels`) and its
-  /// stride; null for the single terms.
+  /// stride (null for the single terms), the depth row on the points whose index is a multiple
+  /// of depth_every, and the largest slope of the depth row (0: no limit).
   const float* depth_texels = nullptr;
   ptrdiff_t depth_stride = 0;
+  int depth_every = 1;
+  float max_depth_slope = 0.f;
 };
 
 /// Residuals and Jacobian rows of the reference points [begin, end) (residuals.cpp, evaluated
@@ -49,13 +52,14 @@ using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, si
                                        int32_t* point, float* i1);
 
 /// Both rows of the joint photometric + depth term (residuals_joint.hpp) of the reference
-/// points [begin, end): the photometric row (of `texels`, with gain and offset) to r and
-/// j[0..5], the depth row (of `depth_texels`) to r2 and j2[0..5] unless r2 is null, the point
-/// index to point,
-/// for the points whose warped pixel lies inside the image and whose depth sample and its
-/// gradient are finite. The warp, the lookups and the rows are the operations of
-/// EvaluateResidualsFn: each row is the single term's at the same points, up to the rounding of a
-/// multiply-add where a point falls in a group of eight in one and in the tail in the other.
+/// points [begin, end) whose warped pixel lies inside the image: the photometric row (of
+/// `texels`, with gain and offset) to r and j[0..5], the depth row (of `depth_texels`) to r2 and
+/// j2[0..5] unless r2 is null, the point index to point. Where the depth row is not defined
+/// (a sample or its gradient not finite, the slope |SZU| or |SZV| above max_depth_slope * p_z,
+/// or the point's index not a multiple of depth_every) r2 is NaN and j2 is 0. The warp, the
+/// lookups and the rows are the operations of EvaluateResidualsFn: each row is the single
+/// term's at the same point, up to the rounding of a multiply-add where a point falls in a group
+/// of eight in one and in the tail in the other.
 using EvaluateJointFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
                                    float* r2, float* const* j2, int32_t* point);
 

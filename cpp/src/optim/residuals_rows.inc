@@ -3,7 +3,7 @@
 // residuals_avx2.cpp with -mavx2 -mfma (kernels::avx2), so that the AVX2 path is one call per
 // range of points with the warp, the lookups and the Jacobians inlined together. No include
 // guard: the includer defines DENSEVO_ROWS_NAMESPACE first and has included
-// residuals_kernels.hpp and simd.hpp. C code only (no std::), see simd.hpp.
+// residuals_kernels.hpp, simd.hpp and <math.h>. C code only (no std::), see simd.hpp.
 #ifndef DENSEVO_ROWS_NAMESPACE
 #error "define DENSEVO_ROWS_NAMESPACE before including residuals_rows.inc"
 #endif
@@ -244,22 +244,29 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
 }
 
 /// The joint term's two rows (residuals_kernels.hpp), in blocks as evaluateBlocked: A. the warp
-/// (shared by both rows); B. the depth lookups of the points inside the image, the points with
-/// finite depth samples moved to the front, then their intensity lookups; C. the photometric
-/// and the depth rows of those points.
+/// (shared by both rows); B. the lookups of the points inside the image in both images (the
+/// intensity texels prefetched first, so that their cache misses overlap those of the depth
+/// image); C. the photometric and the depth rows of those points, the depth row then replaced
+/// by NaN and zeros where it is not defined (residuals_joint.hpp).
 size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, float* out_r, float* const* out_j,
                             float* out_r2, float* const* out_j2, int32_t* out_point) {
   constexpr int kBlock = 128;
   const float* Rm = in.R;
   const float fx = in.fx, fy = in.fy;
+  const float slope = in.max_depth_slope;
+  const size_t every = in.depth_every > 1 ? static_cast<size_t>(in.depth_every) : 1;
+  const float nan = NAN;
   size_t k_out = 0;
 
   alignas(64) float U[kBlock], V[kBlock], PX[kBlock], PY[kBlock], PZ[kBlock];
   alignas(64) int valid[kBlock];
   alignas(64) int idx[kBlock];
+  alignas(64) int didx[kBlock];  // the points of the block that may carry a depth row: their place k
+  alignas(64) int dl[kBlock];    // ... and their index l in the block
   alignas(64) float S0[kBlock], SU[kBlock], SV[kBlock], SZ[kBlock], SZU[kBlock], SZV[kBlock];
-  alignas(64) float CU[kBlock], CV[kBlock];
   alignas(64) float CX[kBlock], CY[kBlock], CZ[kBlock], CPX[kBlock], CPY[kBlock], CPZ[kBlock], CI[kBlock];
+  alignas(64) float DX[kBlock], DY[kBlock], DZ[kBlock], DPX[kBlock], DPY[kBlock], DPZ[kBlock];
+  alignas(64) float DR[kBlock], DJ[6][kBlock];
 
   for (size_t s = begin; s < end; s += kBlock) {
     const int n = end - s < static_cast<size_t>(kBlock) ? static_cast<int>(end - s) : kBlock;
@@ -268,8 +275,6 @@ size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, f
     const float* Z = in.z + s;
     const float* I1 = in.intensity + s;
     const int m = warpBlock(in, X, Y, Z, n, PX, PY, PZ, U, V, valid, idx);
-    // The intensity texels of the block are requested before the depth lookups, so that their
-    // cache misses overlap those of the depth image instead of following them.
     for (int k = 0; k < m; ++k) {
       const int l = idx[k];
       const float* t0 = in.texels + 4 * (static_cast<ptrdiff_t>(static_cast<int>(V[l])) * in.stride +
@@ -277,38 +282,86 @@ size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, f
       prefetch(t0);
       prefetch(t0 + 4 * in.stride);
     }
-    sampleTexels(in.depth_texels, in.depth_stride, U, V, idx, m, fx, fy, SZ, SZU, SZV);
-    int q = 0;
+    // The depth lookups of the points on the stride only.
+    int md = 0;
     for (int k = 0; k < m; ++k) {
       const int l = idx[k];
-      if (!(finite(SZ[k]) && finite(SZU[k]) && finite(SZV[k]))) continue;
-      idx[q] = l;
-      SZ[q] = SZ[k];
-      SZU[q] = SZU[k];
-      SZV[q] = SZV[k];
-      CU[q] = U[l];
-      CV[q] = V[l];
-      CX[q] = X[l];
-      CY[q] = Y[l];
-      CZ[q] = Z[l];
-      CPX[q] = PX[l];
-      CPY[q] = PY[l];
-      CPZ[q] = PZ[l];
-      CI[q] = I1[l];
-      ++q;
+      if (every == 1 || (s + static_cast<size_t>(l)) % every == 0) {
+        didx[md] = k;
+        dl[md] = l;
+        ++md;
+      }
     }
-    sampleTexels(in.texels, in.stride, CU, CV, nullptr, q, fx, fy, S0, SU, SV);
-    float* const r = out_r + k_out;
-    jacobianPhase<false>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, in.gain, in.offset, r, out_j[0] + k_out,
-                         out_j[1] + k_out, out_j[2] + k_out, out_j[3] + k_out, out_j[4] + k_out, out_j[5] + k_out,
-                         nullptr);
-    if (out_r2)
-      jacobianPhase<true>(q, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SZ, SZU, SZV, in.gain, in.offset, out_r2 + k_out,
+    if (out_r2) sampleTexels(in.depth_texels, in.depth_stride, U, V, dl, md, fx, fy, SZ, SZU, SZV);
+    sampleTexels(in.texels, in.stride, U, V, idx, m, fx, fy, S0, SU, SV);
+    for (int k = 0; k < m; ++k) {
+      const int l = idx[k];
+      CX[k] = X[l];
+      CY[k] = Y[l];
+      CZ[k] = Z[l];
+      CPX[k] = PX[l];
+      CPY[k] = PY[l];
+      CPZ[k] = PZ[l];
+      CI[k] = I1[l];
+    }
+    jacobianPhase<false>(m, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, in.gain, in.offset, out_r + k_out,
+                         out_j[0] + k_out, out_j[1] + k_out, out_j[2] + k_out, out_j[3] + k_out, out_j[4] + k_out,
+                         out_j[5] + k_out, nullptr);
+    if (out_r2 && every == 1) {
+      // Every point may carry a depth row: the rows of all of them, then NaN and a zero
+      // Jacobian where it is not defined (a sample, or the slope |SZU| or |SZV| (= f |dZ/du|)
+      // above the limit).
+      jacobianPhase<true>(m, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, SZ, SZU, SZV, in.gain, in.offset, out_r2 + k_out,
                           out_j2[0] + k_out, out_j2[1] + k_out, out_j2[2] + k_out, out_j2[3] + k_out,
                           out_j2[4] + k_out, out_j2[5] + k_out, nullptr);
+      for (int k = 0; k < m; ++k) {
+        bool has = finite(SZ[k]) && finite(SZU[k]) && finite(SZV[k]);
+        if (slope > 0.f) {
+          const float lim = slope * CPZ[k];
+          has = has && SZU[k] <= lim && SZU[k] >= -lim && SZV[k] <= lim && SZV[k] >= -lim;
+        }
+        if (has) continue;
+        out_r2[k_out + k] = nan;
+        for (int d = 0; d < 6; ++d) out_j2[d][k_out + k] = 0.f;
+      }
+    } else if (out_r2) {
+      // The points on the stride only: their rows computed compactly and put in place; the
+      // others hold NaN and a zero Jacobian.
+      for (int k = 0; k < m; ++k) {
+        out_r2[k_out + k] = nan;
+        for (int d = 0; d < 6; ++d) out_j2[d][k_out + k] = 0.f;
+      }
+      int q = 0;
+      for (int j = 0; j < md; ++j) {
+        const int l = dl[j];
+        if (!(finite(SZ[j]) && finite(SZU[j]) && finite(SZV[j]))) continue;
+        if (slope > 0.f) {
+          const float lim = slope * PZ[l];
+          if (!(SZU[j] <= lim && SZU[j] >= -lim && SZV[j] <= lim && SZV[j] >= -lim)) continue;
+        }
+        didx[q] = didx[j];
+        SZ[q] = SZ[j];
+        SZU[q] = SZU[j];
+        SZV[q] = SZV[j];
+        DX[q] = X[l];
+        DY[q] = Y[l];
+        DZ[q] = Z[l];
+        DPX[q] = PX[l];
+        DPY[q] = PY[l];
+        DPZ[q] = PZ[l];
+        ++q;
+      }
+      jacobianPhase<true>(q, Rm, DX, DY, DZ, DPX, DPY, DPZ, nullptr, SZ, SZU, SZV, in.gain, in.offset, DR, DJ[0], DJ[1],
+                          DJ[2], DJ[3], DJ[4], DJ[5], nullptr);
+      for (int j = 0; j < q; ++j) {
+        const size_t o = k_out + static_cast<size_t>(didx[j]);
+        out_r2[o] = DR[j];
+        for (int d = 0; d < 6; ++d) out_j2[d][o] = DJ[d][j];
+      }
+    }
     int32_t* const pt = out_point + k_out;
-    for (int k = 0; k < q; ++k) pt[k] = static_cast<int32_t>(s) + idx[k];
-    k_out += static_cast<size_t>(q);
+    for (int k = 0; k < m; ++k) pt[k] = static_cast<int32_t>(s) + idx[k];
+    k_out += static_cast<size_t>(m);
   }
   return k_out;
 }

@@ -139,6 +139,15 @@ struct AlignOptions {
   /// The joint term also evaluates the depth term's points (every pixel of even (u, v) with a
   /// defined depth gradient), which carry the geometry of weakly textured surfaces; slower.
   bool joint_depth_points = false;
+  /// The joint term's depth row on every k-th reference point only (k >= 1); the others, like the
+  /// points whose depth row is undefined or steep, count under the marginal t of their
+  /// photometric row (residuals_joint.hpp). With joint_depth_information, k = 1 / information
+  /// keeps about the same total depth information at a fraction of its cost.
+  int joint_depth_stride = 1;
+  /// No depth row where the current depth's gradient exceeds this slope, |dZ/du| f / Z (the
+  /// tangent of the surface's angle to the image plane; at a depth edge it is large): there the
+  /// linearisation of the depth is not valid. 0: no limit.
+  float joint_max_depth_slope = 0.f;
   // Motion prior, a Gaussian on the right increment from the prior mean (the prediction):
   // cost += 1/2 e^T Lambda e, e = log(T_prior^-1 T). Zero = no prior (maximum likelihood).
   Eigen::Matrix<double, 6, 6> prior_information = Eigen::Matrix<double, 6, 6>::Zero();

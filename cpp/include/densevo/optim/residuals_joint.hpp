@@ -25,10 +25,15 @@ namespace densevo {
 
 /// The joint photometric + depth residual (see the file comment). Row 0 is r_I = I1 - I2(pi(p)),
 /// row 1 is r_Z = Z2(pi(p)) - p_z; a point is valid when its warped pixel lies inside the
-/// image and the current depth and its gradient are defined at the four pixels of the lookup.
-/// The points are the photometric term's (no extra points are selected for the depth row).
+/// image. Its depth row is defined when the current depth and its gradient are defined at the
+/// four pixels of the lookup, the depth's slope |dZ/du| f / Z and |dZ/dv| f / Z is at most
+/// `max_slope` (0: no limit) and the point's index is a multiple of `stride`; otherwise row 1 holds
+/// r_Z = NaN and a zero Jacobian, and the point counts under the marginal of its photometric row
+/// (a univariate t with scale Sigma_II). The points are the photometric term's (no extra points
+/// are selected for the depth row).
 class PhotometricDepthResidual final : public ResidualTerm {
  public:
+  explicit PhotometricDepthResidual(int stride = 1, float max_slope = 0.f) : stride_(stride), max_slope_(max_slope) {}
   const char* name() const override { return "photometric_depth"; }
   int rows() const override { return 2; }
   /// Row 0 only (the photometric residuals of the points where both rows are valid).
@@ -39,6 +44,10 @@ class PhotometricDepthResidual final : public ResidualTerm {
   std::size_t evaluateRows(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
                            std::size_t begin, std::size_t end, ResidualBuffer* const* out,
                            std::size_t out_begin) const override;
+
+ private:
+  int stride_;
+  float max_slope_;
 };
 
 /// The scale matrix Sigma = [[ii, iz], [iz, zz]] of the bivariate t. With `depth` false the
@@ -55,6 +64,9 @@ struct BivariateScale {
 struct Whitening {
   float a = 0, b = 0, c = 0;
   float dof = 2;
+  /// The marginal of the photometric row, for the pairs without a depth row (r_Z NaN):
+  /// e1 = a1 r_I with a1 = 1 / sqrt(ii), e2 = 0, one degree of freedom.
+  float a1 = 0;
 };
 /// Precondition: s.valid().
 Whitening whitening(const BivariateScale& s);
