@@ -74,12 +74,18 @@ Whitening whitening(const BivariateScale& s);
 /// Sigma with the information of the depth row scaled by k (> 0): zz / k, iz / sqrt(k).
 BivariateScale discountDepth(BivariateScale s, double k);
 
-/// Sums over n pairs of w_i r_i r_i^T at the whitening W (w_i = (nu + dof) / (nu + |e_i|^2))
-/// and of the weights: out = (sum w r_I^2, sum w r_I r_Z, sum w r_Z^2, sum w).
+/// A pair without a depth row has r_Z = NaN (PhotometricDepthResidual) and, while the depth
+/// row is in use (W.dof = 2), counts under the marginal of its photometric row in the passes
+/// below: e1 = a1 r_I, e2 = 0, nu + 1 in its weight and cost, no part in the Sigma update.
+
+/// Sums over the n pairs with a depth row (all of them when W.dof = 1) of w_i r_i r_i^T at the
+/// whitening W (w_i = (nu + dof) / (nu + |e_i|^2)) and of the weights: out = (sum w r_I^2,
+/// sum w r_I r_Z, sum w r_Z^2, sum w).
 void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu, double out[4]);
 
-/// Robust cost term_weight * sum_i (nu + dof) / 2 * log(1 + |e_i|^2 / nu), the negative
-/// log-likelihood of the t up to terms that depend on Sigma only.
+/// Robust cost term_weight * sum_i (nu + dof_i) / 2 * log(1 + |e_i|^2 / nu), the negative
+/// log-likelihood of the t up to terms that depend on Sigma only (dof_i = 1 for a pair without
+/// a depth row).
 double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
                      double term_weight);
 
@@ -110,7 +116,8 @@ BivariateScale iterateBivariateScale(std::size_t n, BivariateScale start, const 
 
 /// A robust start of the iteration: diag(s_I^2, s_Z^2), floored, with s the start of the
 /// univariate t of each row (studentTScaleStart: 1.4826 MAD of an evenly strided subsample of at
-/// most 1024 residuals, or the mean |r| when that is 0). `scratch` is working memory.
+/// most 1024 residuals, or the mean |r| when that is 0), s_Z over the pairs with a depth row.
+/// `scratch` is working memory.
 BivariateScale bivariateScaleStart(const float* rI, const float* rZ, std::size_t n, const BivariateScaleOptions& o,
                                    std::vector<float>& scratch);
 
