@@ -26,6 +26,7 @@ CONFIGS = {
     "joint, k = 0.1, slope 2": {"joint_depth": True, "joint_depth_information": 0.1, "joint_max_depth_slope": 2.0},
     "joint, k = 0.4, 1/4": {"joint_depth": True, "joint_depth_information": 0.4, "joint_depth_stride": 4,
                              "joint_max_depth_slope": 2.0},
+    "joint, k = 1, 1/10": {"joint_depth": True, "joint_depth_stride": 10, "joint_max_depth_slope": 2.0},
 }
 
 

@@ -156,6 +156,9 @@ TEST(JointTerm, CollapsedDepthScaleDropsTheDepthRow) {
 }
 
 TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
+  // Few pairs without a depth row, and few with one (the accumulation takes another path then).
+  for (int sparse : {0, 1}) {
+  SCOPED_TRACE(sparse ? "depth row on every fifth pair" : "depth row on most pairs");
   std::mt19937 rng(3);
   std::normal_distribution<float> g(0, 1);
   const std::size_t n = 2500;  // more than one block of 1024, and a tail
@@ -171,7 +174,7 @@ TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
       JI[k][i] = g(rng);
       JZ[k][i] = 0.3f * g(rng);
     }
-    if (i % 7 == 3) {  // no depth row: NaN and a zero Jacobian (residuals_joint.hpp)
+    if (sparse ? i % 5 != 0 : i % 7 == 3) {  // no depth row: NaN and a zero Jacobian (residuals_joint.hpp)
       rZ[i] = std::numeric_limits<float>::quiet_NaN();
       for (int k = 0; k < 6; ++k) JZ[k][i] = 0.f;
     }
@@ -242,6 +245,7 @@ TEST(JointTerm, NormalEquationsMatchADirectEvaluation) {
   }
   for (int k = 0; k < 4; ++k) EXPECT_NEAR(sums[k] / want[k], 1.0, 1e-4) << k;
   EXPECT_LT(pairs, n * 9 / 10);  // not vacuous: the missing rows are left out
+  }
 }
 
 TEST(JointTerm, TheDepthRowFollowsItsStrideAndSlopeLimit) {

@@ -14,6 +14,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -604,6 +605,8 @@ TEST(Kernels, StudentTScalePassIsBitIdenticalOnBothKernelSets) {
 
 TEST(Kernels, BivariatePassesAreBitIdenticalOnBothKernelSets) {
   SKIP_WITHOUT_AVX2();
+  for (int sparse : {0, 1}) {  // the depth row on most pairs, and on every fifth
+  SCOPED_TRACE(sparse ? "sparse depth rows" : "dense depth rows");
   // Pairs of the joint term with t-like tails and a correlated depth row; 2500 pairs: more than
   // one block of 1024, and a tail that is not a multiple of 16.
   std::mt19937 rng(11);
@@ -623,7 +626,7 @@ TEST(Kernels, BivariatePassesAreBitIdenticalOnBothKernelSets) {
       JI[k][i] = g(rng);
       JZ[k][i] = 0.1f * g(rng);
     }
-    if (i % 9 == 4) {  // no depth row (residuals_joint.hpp)
+    if (sparse ? i % 5 != 0 : i % 9 == 4) {  // no depth row (residuals_joint.hpp)
       rZ[i] = std::numeric_limits<float>::quiet_NaN();
       for (int k = 0; k < 6; ++k) JZ[k][i] = 0.f;
     }
@@ -655,10 +658,13 @@ TEST(Kernels, BivariatePassesAreBitIdenticalOnBothKernelSets) {
     EXPECT_EQ(0, std::memcmp(&go.cost, &ao.cost, sizeof(go.cost)));
     EXPECT_TRUE(bitIdentical(go.ne, ao.ne));
     // Not vacuous: the sums, the cost and the normal equations are those of real data.
-    EXPECT_GT(go.sums[3], 0.5 * n);
-    EXPECT_LT(go.sums[3], 1.5 * n);
+    std::size_t counted = n;  // the pairs the scale pass counts: those with a depth row while it is used
+    if (depth) counted = static_cast<std::size_t>(std::count_if(rZ.begin(), rZ.end(), [](float z) { return z == z; }));
+    EXPECT_GT(go.sums[3], 0.5 * counted);
+    EXPECT_LT(go.sums[3], 1.5 * counted);
     EXPECT_GT(go.cost, 0.0);
     EXPECT_GT(go.ne.H.diagonal().minCoeff(), 0.0);
+  }
   }
 }
 
