@@ -445,13 +445,32 @@ TEST(Brightness, AutoUsesTheModelOnlyWhereTheExposureChanged) {
   expectSameAlignment(always, align(*p.ref, *p.cur, affine));
 }
 
-TEST(Brightness, TheJointDepthTermDoesNotUseIt) {
+TEST(Brightness, TheJointDepthTermEstimatesItOnItsPhotometricRow) {
+  // d e1 / d(gain, offset) = a_i (I1, 1) on the whitened photometric row: the same recovery as
+  // the photometric term's, with the depth row on every point and on every fourth.
   ExposedPair p;
   p.render();
-  AlignOptions opt;
-  opt.brightness = Brightness::Affine;
-  opt.joint_depth = true;
-  const AlignResult res = align(*p.ref, *p.cur, opt);
-  EXPECT_EQ(res.brightness, BrightnessStatus::Off);
-  EXPECT_EQ(res.gain, 1.0);
+  for (int stride : {1, 4}) {
+    SCOPED_TRACE("joint_depth_stride " + std::to_string(stride));
+    AlignOptions none, affine;
+    none.joint_depth = affine.joint_depth = true;
+    none.joint_depth_stride = affine.joint_depth_stride = stride;
+    affine.brightness = Brightness::Affine;
+    const AlignResult base = align(*p.ref, *p.cur, none);
+    ASSERT_TRUE(base.ok) << toString(base.status);
+    EXPECT_EQ(base.brightness, BrightnessStatus::Off);
+    const Errors e0 = errorOf(base.T_cur_ref, p.T_cur_ref);
+    for (const auto& go : {std::make_pair(1.3, -0.05), std::make_pair(0.8, 0.1)}) {
+      SCOPED_TRACE("gain " + std::to_string(go.first) + ", offset " + std::to_string(go.second));
+      const auto cur = p.exposed(go.first, go.second);
+      const AlignResult res = align(*p.ref, *cur, affine);
+      ASSERT_TRUE(res.ok) << toString(res.status);
+      EXPECT_EQ(res.brightness, BrightnessStatus::Estimated);
+      EXPECT_NEAR(res.gain, go.first, 0.01 * go.first);
+      EXPECT_NEAR(res.offset, go.second, 0.01);
+      const Errors e = errorOf(res.T_cur_ref, p.T_cur_ref);
+      EXPECT_LT(e.trans_mm, std::max(1.5 * e0.trans_mm, 0.1)) << "base " << e0.trans_mm;
+      EXPECT_LT(e.rot_deg, std::max(1.5 * e0.rot_deg, 0.005)) << "base " << e0.rot_deg;
+    }
+  }
 }

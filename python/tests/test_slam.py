@@ -300,6 +300,21 @@ def test_slam_on_loop_beats_frame_odometry_by_three(loop_run):
     assert distance_angle(relative(first, last))[1] < 1.0
 
 
+def test_slam_with_the_joint_term_closes_the_loop(loop_dir):
+    # The loop alignments use the odometry's joint term as it is (no geometric_weight with it).
+    seq = load_sequence(loop_dir)
+    options = SlamOptions()
+    options.odometry.align.joint_depth = True
+    options.odometry.align.joint_depth_stride = 4
+    run = run_slam(seq, options, camera=_camera(seq))
+    try:
+        assert run.slam.stats.loops > 0
+        first, last = run.trajectory.poses[0], run.trajectory.poses[-1]
+        assert np.linalg.norm(last[:3, 3] - first[:3, 3]) < 0.02
+    finally:
+        run.slam.close()
+
+
 def test_run_slam_times_every_tracking_call(loop_run):
     seq, run = loop_run
     assert len(run.track_ms) == run.tracked == len(run.results)

@@ -125,6 +125,29 @@ void accumulateWeightedBlock(const float* w, const float* wr, const float* const
   }
 }
 
+void accumulateWeightedBrightnessBlock(const float* w, const float* wr, const float* const* J, const float* i1,
+                                       std::size_t n, float* packed_ab) {
+  constexpr int L = 16;
+  const std::size_t lanes_end = n / L * L;
+  alignas(64) float acc[17][L];
+  kAccumulateBrightnessLanes.get()(w, wr, J, i1, lanes_end, &acc[0][0]);
+  for (int k = 0; k < 17; ++k) {
+    float t = 0;
+    for (int l = 0; l < L; ++l) t += acc[k][l];
+    packed_ab[k] += t;
+  }
+  for (std::size_t i = lanes_end; i < n; ++i) {  // tail
+    const float ii = i1[i], wk = w[i] * ii, wri = wr[i];
+    for (int a = 0; a < 6; ++a) packed_ab[a] += wk * J[a][i];
+    packed_ab[6] += wk * ii;
+    packed_ab[7] += wk;
+    packed_ab[8] += wri * ii;
+    for (int a = 0; a < 6; ++a) packed_ab[9 + a] += w[i] * J[a][i];
+    packed_ab[15] += w[i];
+    packed_ab[16] += wri;
+  }
+}
+
 double robustCost(const float* r, std::size_t n, float sigma, const RobustWeight& weight, double term_weight) {
   const float inv = 1.f / sigma;
   return kernels::dispatch(weight, [&](auto kern) {

@@ -32,9 +32,13 @@ using BivariateLogSumFn = void (*)(const float* rI, const float* rZ, size_t n, f
 /// (num1 without a depth row), wr1[i] = w[i] e1, wr2[i] = w[i] e2, and the whitened Jacobian
 /// columns G1[k][i] = a JI[k][i] + b JZ[k][i] (a1 JI[k][i] without a depth row), G2[k][i] =
 /// c JZ[k][i] (G1 and G2: 6 arrays of ld floats each; JZ is 0 where the depth row is missing).
+/// With w1 (for the brightness rows), the first row in the scaled form w1[i] = w[i] a_i^2,
+/// wr1[i] = w[i] a_i e1, G1[k][i] = JI[k][i] + (b_i / a_i) JZ[k][i], which has the same normal
+/// equations.
 using BivariateWeighFn = void (*)(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ,
                                   size_t m, float a, float b, float c, float a1, float nu, float num, float num1,
-                                  int two, float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld);
+                                  int two, float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld,
+                                  float* w1);
 
 namespace generic {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
@@ -43,7 +47,7 @@ void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float 
                      int two, double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
                     float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
-                    float* wr1, float* wr2, float* G1, float* G2, size_t ld);
+                    float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
 }  // namespace generic
 namespace avx2 {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
@@ -52,7 +56,7 @@ void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float 
                      int two, double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
                     float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
-                    float* wr1, float* wr2, float* G1, float* G2, size_t ld);
+                    float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
 }  // namespace avx2
 
 }  // namespace kernels

@@ -127,7 +127,7 @@ void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float 
 
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
                     float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
-                    float* wr1, float* wr2, float* G1, float* G2, size_t ld) {
+                    float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1) {
   alignas(64) float A[1024], B[1024];  // the whitening of each pair: (a, b), or (a1, 0) without a depth row
   for (size_t s = 0; s < m; s += 1024) {
     const size_t e = m < s + 1024 ? m : s + 1024;
@@ -144,6 +144,18 @@ void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, co
       wr2[i] = wi * e2;
       A[i - s] = ai;
       B[i - s] = bi;
+    }
+    if (w1) {
+      // The first row as rows of a_i J'_i, J' = J_I + (b_i / a_i) J_Z, with weight w a_i^2 and
+      // weighted residual w a_i e1: the same sums, in a form whose brightness rows are those of
+      // K = (I1, 1) (accumulate_kernels.hpp).
+      for (size_t i = s; i < e; ++i) {
+        const float ai = A[i - s];
+        w1[i] = w[i] * ai * ai;
+        wr1[i] = wr1[i] * ai;
+        B[i - s] = B[i - s] / ai;
+        A[i - s] = 1.f;
+      }
     }
     for (int k = 0; k < 6; ++k) {
       const float* __restrict ji = JI[k];

@@ -158,8 +158,9 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
     t.scale_pass.assign(chunks_.count, 0.0);
     terms_.push_back(std::move(t));
   }
-  // The brightness model acts on the photometric residual of the primary term.
-  if (opt_.brightness != Brightness::None && std::string(terms_.front().spec.term->name()) == "photometric") {
+  // The brightness model acts on the photometric residual (row) of the primary term.
+  const std::string primary = terms_.front().spec.term->name();
+  if (opt_.brightness != Brightness::None && (primary == "photometric" || primary == "photometric_depth")) {
     ctx_.brightness = true;
     brightness_status_ = BrightnessStatus::Estimated;
   }
@@ -455,8 +456,9 @@ NormalEquations AlignmentProblem::linearize() {
                               b0.j[3].data() + b, b0.j[4].data() + b, b0.j[5].data() + b};
         const float* JZ[6] = {b1.j[0].data() + b, b1.j[1].data() + b, b1.j[2].data() + b,
                               b1.j[3].data() + b, b1.j[4].data() + b, b1.j[5].data() + b};
+        const float* i1 = estimatesBrightness() && &t == &terms_.front() ? b0.i1.data() + b : nullptr;
         accumulateBivariate(b0.r.data() + b, JI, b1.r.data() + b, JZ, t.count[k], W, t.spec.scale.nu,
-                            t.spec.term_weight, parts_[k]);
+                            t.spec.term_weight, parts_[k], i1);
       });
       NormalEquations part;
       for (int k = 0; k < chunks_.count; ++k) part += parts_[k];  // fixed order: deterministic

@@ -92,10 +92,9 @@ std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const 
                                                    const Eigen::Vector3f& t, std::size_t begin, std::size_t end,
                                                    ResidualBuffer* const* out, std::size_t out_begin) const {
   // One pass over the points: the warp, the projection and the bookkeeping are shared by both
-  // rows, which is what two separate terms would each pay. No brightness model on this term.
+  // rows, which is what two separate terms would each pay. The brightness model acts on the
+  // photometric row (gain and offset of the context, 1 and 0 without the model).
   kernels::ResidualInput in = residualInput(*c.cur_intensity, c, R, t);
-  in.gain = 1.f;
-  in.offset = 0.f;
   const ImageView<const Texel4> dep = c.cur_depth->view();
   in.depth_texels = dep.data ? dep.data->c : nullptr;
   in.depth_stride = dep.stride;
@@ -110,9 +109,10 @@ std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const 
   float* j1[6] = {};
   cols(o0, j0);
   if (o1) cols(*o1, j1);
+  float* const i1 = c.brightness && !o0.i1.empty() ? o0.i1.data() + out_begin : nullptr;
   const std::size_t n = kEvaluateJoint.get()(in, begin, end, o0.r.data() + out_begin, j0,
                                              o1 ? o1->r.data() + out_begin : nullptr, j1,
-                                             o0.point.data() + out_begin);
+                                             o0.point.data() + out_begin, i1);
   if (o1) std::copy_n(o0.point.data() + out_begin, n, o1->point.data() + out_begin);
   return n;
 }

@@ -75,12 +75,13 @@ double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whit
 }
 
 void accumulateBivariate(const float* rI, const float* const* JI, const float* rZ, const float* const* JZ,
-                         std::size_t n, const Whitening& W, float nu, double term_weight, NormalEquations& ne) {
+                         std::size_t n, const Whitening& W, float nu, double term_weight, NormalEquations& ne,
+                         const float* i1) {
   constexpr std::size_t kBlock = 1024;
   const float num = nu + W.dof, tw = static_cast<float>(term_weight);
   const bool two = W.dof > 1;
   const kernels::BivariateWeighFn weigh = kBivariateWeigh.get();
-  alignas(64) float w[kBlock], wr1[kBlock], wr2[kBlock], w2[kBlock];
+  alignas(64) float w[kBlock], wr1[kBlock], wr2[kBlock], w2[kBlock], w1[kBlock];
   alignas(64) float G1[6][kBlock], G2[6][kBlock];
   for (std::size_t s = 0; s < n; s += kBlock) {
     const std::size_t m = std::min(kBlock, n - s);
@@ -89,10 +90,16 @@ void accumulateBivariate(const float* rI, const float* const* JI, const float* r
     // The weights and the whitened Jacobian rows G1 = a J_I + b J_Z, G2 = c J_Z.
     const float* ji[6] = {JI[0] + s, JI[1] + s, JI[2] + s, JI[3] + s, JI[4] + s, JI[5] + s};
     const float* jz[6] = {JZ[0] + s, JZ[1] + s, JZ[2] + s, JZ[3] + s, JZ[4] + s, JZ[5] + s};
-    weigh(x, y, ji, jz, m, W.a, W.b, W.c, W.a1, nu, num, nu + 1.f, two, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock);
+    weigh(x, y, ji, jz, m, W.a, W.b, W.c, W.a1, nu, num, nu + 1.f, two, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock,
+          i1 ? w1 : nullptr);
     float packed[27] = {};
     const float* J1[6] = {G1[0], G1[1], G1[2], G1[3], G1[4], G1[5]};
-    accumulateWeightedBlock(w, wr1, J1, m, packed);
+    accumulateWeightedBlock(i1 ? w1 : w, wr1, J1, m, packed);
+    if (i1) {
+      float packed_ab[17] = {};
+      accumulateWeightedBrightnessBlock(w1, wr1, J1, i1 + s, m, packed_ab);
+      ne.addBrightnessPacked(packed_ab);
+    }
     if (two) {
       // The second whitened row is zero without a depth row: where most pairs have none
       // (joint_depth_stride), the rows that have one are moved to the front first.

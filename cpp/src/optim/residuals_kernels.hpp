@@ -54,14 +54,15 @@ using EvaluateResidualsFn = size_t (*)(const ResidualInput& in, size_t begin, si
 /// Both rows of the joint photometric + depth term (residuals_joint.hpp) of the reference
 /// points [begin, end) whose warped pixel lies inside the image: the photometric row (of
 /// `texels`, with gain and offset) to r and j[0..5], the depth row (of `depth_texels`) to r2 and
-/// j2[0..5] unless r2 is null, the point index to point. Where the depth row is not defined
+/// j2[0..5] unless r2 is null, the point index to point, and the reference intensity to i1
+/// unless it is null (for the brightness model, as EvaluateResidualsFn). Where the depth row is not defined
 /// (a sample or its gradient not finite, the slope |SZU| or |SZV| above max_depth_slope * p_z,
 /// or the point's index not a multiple of depth_every) r2 is NaN and j2 is 0. The warp, the
 /// lookups and the rows are the operations of EvaluateResidualsFn: each row is the single
 /// term's at the same point, up to the rounding of a multiply-add where a point falls in a group
 /// of eight in one and in the tail in the other.
 using EvaluateJointFn = size_t (*)(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j,
-                                   float* r2, float* const* j2, int32_t* point);
+                                   float* r2, float* const* j2, int32_t* point, float* i1);
 
 namespace generic {
 size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
@@ -69,7 +70,7 @@ size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, fl
 size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                      float* i1);
 size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
-                     float* const* j2, int32_t* point);
+                     float* const* j2, int32_t* point, float* i1);
 }  // namespace generic
 namespace avx2 {
 size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
@@ -77,7 +78,7 @@ size_t evaluatePhotometric(const ResidualInput& in, size_t begin, size_t end, fl
 size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, int32_t* point,
                      float* i1);
 size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
-                     float* const* j2, int32_t* point);
+                     float* const* j2, int32_t* point, float* i1);
 }  // namespace avx2
 
 }  // namespace kernels

@@ -249,7 +249,7 @@ size_t evaluateBlocked(const ResidualInput& in, size_t begin, size_t end, float*
 /// image); C. the photometric and the depth rows of those points, the depth row then replaced
 /// by NaN and zeros where it is not defined (residuals_joint.hpp).
 size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, float* out_r, float* const* out_j,
-                            float* out_r2, float* const* out_j2, int32_t* out_point) {
+                            float* out_r2, float* const* out_j2, int32_t* out_point, float* out_i1) {
   constexpr int kBlock = 128;
   const float* Rm = in.R;
   const float fx = in.fx, fy = in.fy;
@@ -306,7 +306,7 @@ size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, f
     }
     jacobianPhase<false>(m, Rm, CX, CY, CZ, CPX, CPY, CPZ, CI, S0, SU, SV, in.gain, in.offset, out_r + k_out,
                          out_j[0] + k_out, out_j[1] + k_out, out_j[2] + k_out, out_j[3] + k_out, out_j[4] + k_out,
-                         out_j[5] + k_out, nullptr);
+                         out_j[5] + k_out, out_i1 ? out_i1 + k_out : nullptr);
     if (out_r2 && every == 1) {
       // Every point may carry a depth row: the rows of all of them, then NaN and a zero
       // Jacobian where it is not defined (a sample, or the slope |SZU| or |SZV| (= f |dZ/du|)
@@ -379,8 +379,8 @@ size_t evaluateDepth(const ResidualInput& in, size_t begin, size_t end, float* r
 }
 
 size_t evaluateJoint(const ResidualInput& in, size_t begin, size_t end, float* r, float* const* j, float* r2,
-                     float* const* j2, int32_t* point) {
-  return evaluateJointBlocked(in, begin, end, r, j, r2, j2, point);
+                     float* const* j2, int32_t* point, float* i1) {
+  return evaluateJointBlocked(in, begin, end, r, j, r2, j2, point, i1);
 }
 
 }  // namespace DENSEVO_ROWS_NAMESPACE

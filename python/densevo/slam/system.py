@@ -90,7 +90,8 @@ class SlamOptions:
             without loop closures keeps its place (an edge of kind ``'prediction'``).
         loop_geometric_weight: ``AlignOptions.geometric_weight`` of the loop-closure
             alignments (the depth term helps over the wider baselines of loops; these run in
-            the back end, off the tracking path).
+            the back end, off the tracking path). Not used when the odometry's alignment is
+            the joint term (``AlignOptions.joint_depth``), which carries the depth itself.
         final_loop_search: :meth:`Slam.optimize` searches loop closures once more for every
             keyframe from the optimised poses before the final optimisation.
         background: run the back end in a thread while tracking goes on (else it runs at each
@@ -259,7 +260,8 @@ class Slam(Closing):
         self._odometry = Odometry(camera, self._options.odometry, initial_pose=initial_pose)
         self._align = self._options.odometry.effective_align()
         self._align.prior_information = np.zeros((6, 6))
-        self._align.geometric_weight = float(self._options.loop_geometric_weight)
+        if not self._align.joint_depth:  # the joint term has its depth row already
+            self._align.geometric_weight = float(self._options.loop_geometric_weight)
         o = self._options
         self._failed_covariance = np.diag([o.failed_sd_translation ** 2] * 3
                                           + [math.radians(o.failed_sd_rotation_deg) ** 2] * 3)

@@ -65,6 +65,10 @@ void accumulateNormalEquations(const float* r, const float* const* J, std::size_
 /// sums w_i J_i^T J_i and wr_i J_i^T over i < n, with explicit weights w and weighted residuals
 /// wr (as the blocks of accumulateNormalEquations: 16 float lanes; meant for n <= 1024).
 void accumulateWeightedBlock(const float* w, const float* wr, const float* const* J, std::size_t n, float* packed);
+/// The brightness rows of such a block (normal_equations.hpp) with K_i = (i1[i], 1), added to
+/// packed_ab[0..16] in the order of NormalEquations::addBrightnessPacked.
+void accumulateWeightedBrightnessBlock(const float* w, const float* wr, const float* const* J, const float* i1,
+                                       std::size_t n, float* packed_ab);
 
 /// The normal equations of one term over its chunk segments (counts[k] residuals from
 /// chunks.begin[k]), the chunks in parallel and their sums added in chunk order; symmetric.

@@ -32,7 +32,7 @@ Brightness parseBrightness(const std::string& s);
 
 /// What became of the brightness estimate of an alignment (AlignResult::brightness).
 enum class BrightnessStatus {
-  Off,             ///< not estimated (brightness = none, or the joint photometric + depth term)
+  Off,             ///< not estimated (brightness = none)
   Estimated,       ///< gain and offset estimated with the motion
   IllConditioned,  ///< the reference intensities cannot separate gain from offset (nearly
                    ///< uniform): dropped, the motion estimated with gain 1, offset 0

@@ -90,9 +90,12 @@ double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whit
                      double term_weight);
 
 /// Adds to `ne` H += tw sum w_i G_i^T G_i, b += tw sum w_i G_i^T e_i, cost += bivariateCost,
-/// count += n, over the pairs with Jacobian columns JI[0..5], JZ[0..5].
+/// count += n, over the pairs with Jacobian columns JI[0..5], JZ[0..5]. With i1 (the reference
+/// intensities of the pairs) also the brightness rows of the photometric row
+/// (normal_equations.hpp): d e1 / d(gain, offset) = a_i (I1, 1).
 void accumulateBivariate(const float* rI, const float* const* JI, const float* rZ, const float* const* JZ,
-                         std::size_t n, const Whitening& W, float nu, double term_weight, NormalEquations& ne);
+                         std::size_t n, const Whitening& W, float nu, double term_weight, NormalEquations& ne,
+                         const float* i1 = nullptr);
 
 /// Score weights: the score of pair i, tw w_i J_i^T Sigma^-1 r_i, is gI[i] J_I,i + gZ[i] J_Z,i.
 void bivariateScoreWeights(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
