@@ -379,6 +379,10 @@ def _registry() -> Dict[str, Callable[[], PairMethod]]:
         "densevo_geo_l0": make(DensevoAlign, "densevo_geo_l0", geometric_weight=0.1),
         "densevo_geo_l1": make(DensevoAlign, "densevo_geo_l1", geometric_weight=0.1,
                                finest_level=1),
+        # The joint photometric + depth term with a depth row on every tenth point and none at
+        # steep depth, the most accurate configuration of docs/accuracy.md.
+        "densevo_joint_l0": make(DensevoAlign, "densevo_joint_l0", joint_depth=True, joint_depth_stride=10,
+                                 joint_max_depth_slope=2.0),
         "opencv_rgb": make(OpenCVOdometry, "opencv_rgb", "RGB"),
         "opencv_rgbd": make(OpenCVOdometry, "opencv_rgbd", "RGB_DEPTH"),
         "opencv_icp": make(OpenCVOdometry, "opencv_icp", "DEPTH"),
@@ -398,6 +402,7 @@ METHOD_INFO: Dict[str, Tuple[str, str]] = {
     "densevo_photo_l0_threshold": ("densevo", "densevo"),
     "densevo_photo_l1_threshold": ("densevo", "densevo"),
     "densevo_geo_l0": ("densevo", "densevo"), "densevo_geo_l1": ("densevo", "densevo"),
+    "densevo_joint_l0": ("densevo", "densevo"),
     "densevo_odometry_frame": ("densevo", "densevo"),
     "densevo_odometry_keyframe": ("densevo", "densevo"),
     "densevo_slam": ("densevo", "gtsam"),
@@ -566,6 +571,7 @@ _LABELS = {
     "densevo_photo_l1_threshold": "densevo photometric, level 1, fixed-threshold selection",
     "densevo_geo_l0": "densevo photo+geometric, level 0",
     "densevo_geo_l1": "densevo photo+geometric, level 1",
+    "densevo_joint_l0": "densevo joint photometric + depth (every 10th point), level 0",
     "densevo_odometry_frame": "densevo Odometry, frame mode",
     "densevo_odometry_keyframe": "densevo Odometry, keyframe mode",
     "densevo_slam": "densevo Slam (--mode slam)",

@@ -141,7 +141,7 @@ Counts of `AlignResult.status` over the 1-thread runs where not every alignment 
 _FAMILY_MARKER = {"densevo": "o", "OpenCV": "s", "Open3D legacy": "^", "Open3D tensor": "D"}
 _COLOURS = {
     "densevo_photo_l0": "#1f4e9c", "densevo_photo_l1": "#5b9bd5",
-    "densevo_geo_l0": "#0b7a3e", "densevo_geo_l1": "#6cc38a",
+    "densevo_geo_l0": "#0b7a3e", "densevo_geo_l1": "#6cc38a", "densevo_joint_l0": "#003f5c",
     "densevo_odometry_frame": "#17becf", "densevo_odometry_keyframe": "#8c564b",
     "densevo_slam": "#2ca02c",
     "opencv_rgb": "#d62728", "opencv_rgbd": "#ff7f0e", "opencv_icp": "#e6b800",
@@ -154,7 +154,7 @@ _COLOURS = {
 _SHORT = {
     "densevo_photo_l0": "dv photo L0", "densevo_photo_l1": "dv photo L1",
     "densevo_photo_l0_threshold": "dv photo L0 thr", "densevo_photo_l1_threshold": "dv photo L1 thr",
-    "densevo_geo_l0": "dv geo L0", "densevo_geo_l1": "dv geo L1",
+    "densevo_geo_l0": "dv geo L0", "densevo_geo_l1": "dv geo L1", "densevo_joint_l0": "dv joint L0",
     "densevo_odometry_frame": "dv odo frame", "densevo_odometry_keyframe": "dv odo kf",
     "densevo_slam": "dv slam",
     "opencv_rgb": "cv RGB", "opencv_rgbd": "cv RGB_DEPTH", "opencv_icp": "cv ICP",
