@@ -128,7 +128,7 @@ TEST(JointTerm, ScaleIterationReachesItsFixedPointAndRecoversACovariance) {
   o.tolerance = 1e-5f;
   o.max_iterations = 200;
   std::vector<float> scratch;
-  const BivariateScale start = bivariateScaleStart(rI.data(), rZ.data(), n, o, scratch);
+  const BivariateScale start = bivariateScaleStart(rI.data(), n, rZ.data(), n, o, scratch);
   const BivariateScale s = iterateBivariateScale(n, start, o, [&](const Whitening& W, double* out) {
     bivariateScalePass(rI.data(), rZ.data(), n, W, o.nu, out);
   });
@@ -149,7 +149,7 @@ TEST(JointTerm, CollapsedDepthScaleDropsTheDepthRow) {
   std::vector<float> rI = {0.01f, -0.02f, 0.005f, 0.03f, -0.01f}, rZ(5, 0.f);
   BivariateScaleOptions o;
   std::vector<float> scratch;
-  const BivariateScale s = bivariateScaleStart(rI.data(), rZ.data(), rI.size(), o, scratch);
+  const BivariateScale s = bivariateScaleStart(rI.data(), rI.size(), rZ.data(), rZ.size(), o, scratch);
   EXPECT_FALSE(s.depth);
   EXPECT_TRUE(s.valid());
   EXPECT_EQ(whitening(s).dof, 1.f);

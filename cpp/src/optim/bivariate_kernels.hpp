@@ -11,10 +11,10 @@
 namespace densevo {
 namespace kernels {
 
-/// The pairs without a depth row hold r_Z = NaN (residuals_joint.hpp). With `two` (the depth
-/// row in use) such a pair is whitened by its marginal, e1 = a1 r_I, e2 = 0, with num1 = nu + 1
-/// degrees of freedom in the weight; without `two` every pair is (a = a1, b = c = 0: the
-/// photometric row alone) and r_Z is not read.
+/// The pairs without a depth row hold r_Z = NaN (residuals_joint.hpp) and are whitened by their
+/// marginal, e1 = a1 r_I, e2 = 0, with num1 = nu + 1 in the weight. Without the depth row in use
+/// (`two` false: a = a1, b = c = 0, num = num1, the photometric row alone) the two formulas are
+/// the same, and only the scale pass needs to know it: it then counts every pair.
 
 /// The scale pass (residuals_joint.hpp, bivariateScalePass) over the pairs with a depth row (all
 /// without `two`), w = num / (nu + e1^2 + e2^2): out[0..3] = sums of w r_I^2, w r_I r_Z, w r_Z^2
@@ -26,7 +26,7 @@ using BivariateScalePassFn = void (*)(const float* rI, const float* rZ, size_t n
 /// 16 float lanes and then in double, the tail in double: out[0] over the pairs with a depth row,
 /// out[1] over the others.
 using BivariateLogSumFn = void (*)(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1,
-                                   float inv_nu, int two, double* out);
+                                   float inv_nu, double* out);
 
 /// The weights and whitened rows of a block of m pairs: w[i] = tw num / (nu + e1^2 + e2^2)
 /// (num1 without a depth row), wr1[i] = w[i] e1, wr2[i] = w[i] e2, and the whitened Jacobian
@@ -37,25 +37,25 @@ using BivariateLogSumFn = void (*)(const float* rI, const float* rZ, size_t n, f
 /// equations.
 using BivariateWeighFn = void (*)(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ,
                                   size_t m, float a, float b, float c, float a1, float nu, float num, float num1,
-                                  int two, float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld,
+                                  float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld,
                                   float* w1);
 
 namespace generic {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
                         int two, double* out);
 void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
-                     int two, double* out);
+                     double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
+                    float b, float c, float a1, float nu, float num, float num1, float tw, float* w,
                     float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
 }  // namespace generic
 namespace avx2 {
 void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
                         int two, double* out);
 void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
-                     int two, double* out);
+                     double* out);
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
+                    float b, float c, float a1, float nu, float num, float num1, float tw, float* w,
                     float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
 }  // namespace avx2
 

@@ -88,14 +88,14 @@ void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, flo
 }
 
 void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
-                     int two, double* out) {
+                     double* out) {
   const int L = 16;
   alignas(64) float both[16] = {}, one[16] = {};
   size_t i = 0;
   for (; i + L <= n; i += L)
     for (int l = 0; l < L; ++l) {
       const float x = rI[i + l], z = rZ[i + l];
-      // Without `two`, a = a1 and b = c = 0: both sums are then the same function.
+      // Without the depth row in use, a = a1 and b = c = 0: both sums are the same function.
       const int32_t d = definedMask(z);
       const float pair = selectBits(d, 1.f, 0.f);
       const float y = selectBits(d, z, 0.f);
@@ -126,14 +126,14 @@ void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float 
 }
 
 void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float a1, float nu, float num, float num1, int two, float tw, float* w,
+                    float b, float c, float a1, float nu, float num, float num1, float tw, float* w,
                     float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1) {
   alignas(64) float A[1024], B[1024];  // the whitening of each pair: (a, b), or (a1, 0) without a depth row
   for (size_t s = 0; s < m; s += 1024) {
     const size_t e = m < s + 1024 ? m : s + 1024;
     for (size_t i = s; i < e; ++i) {
       const float x = rI[i], z = rZ[i];
-      // Without `two`, a = a1, b = c = 0 and num = num1: one formula for every pair.
+      // Without the depth row in use, a = a1, b = c = 0 and num = num1: one formula for all.
       const int32_t d = definedMask(z);
       const float y = selectBits(d, z, 0.f);
       const float ai = selectBits(d, a, a1), bi = selectBits(d, b, 0.f), numi = selectBits(d, num, num1);

@@ -159,8 +159,7 @@ AlignmentProblem::AlignmentProblem(const RgbdFrame& r, const RgbdFrame& c, const
     terms_.push_back(std::move(t));
   }
   // The brightness model acts on the photometric residual (row) of the primary term.
-  const std::string primary = terms_.front().spec.term->name();
-  if (opt_.brightness != Brightness::None && (primary == "photometric" || primary == "photometric_depth")) {
+  if (opt_.brightness != Brightness::None && terms_.front().spec.term->photometricRow()) {
     ctx_.brightness = true;
     brightness_status_ = BrightnessStatus::Estimated;
   }
@@ -411,16 +410,20 @@ void AlignmentProblem::estimateJointScale(TermState& t) {
   BivariateScale start = t.joint;
   if (!start.valid() || !(t.sigma > 0)) {
     // First linearisation of the level: a robust start from the gathered residuals.
+    // The residuals gathered from the chunks: every photometric row, and the depth rows of the
+    // pairs that have one (not NaN).
     ws.gathered.resize(t.total);
     ws.gathered2.resize(t.total);
-    std::size_t n = 0;
+    std::size_t n = 0, nz = 0;
     for (int k = 0; k < chunks_.count; ++k) {
       std::copy_n(b0.r.data() + chunks_.begin[k], t.count[k], ws.gathered.data() + n);
-      std::copy_n(b1.r.data() + chunks_.begin[k], t.count[k], ws.gathered2.data() + n);
+      const float* z = b1.r.data() + chunks_.begin[k];
+      for (std::size_t i = 0; i < t.count[k]; ++i)
+        if (z[i] == z[i]) ws.gathered2[nz++] = z[i];
       n += t.count[k];
     }
     const bool depth = t.joint.depth;
-    start = bivariateScaleStart(ws.gathered.data(), ws.gathered2.data(), n, o, ws.scratch);
+    start = bivariateScaleStart(ws.gathered.data(), n, ws.gathered2.data(), nz, o, ws.scratch);
     if (!depth) start.depth = false;
   }
   ws.sums4.assign(4 * static_cast<std::size_t>(chunks_.count), 0.0);

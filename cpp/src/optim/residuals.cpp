@@ -57,13 +57,18 @@ kernels::ResidualInput residualInput(const Image<Texel4>& image, const LevelCont
   return in;
 }
 
+/// Where the reference intensities of the photometric row go (the brightness model's), or null.
+float* brightnessRow(const LevelContext& c, ResidualBuffer& out, std::size_t out_begin) {
+  return c.brightness && !out.i1.empty() ? out.i1.data() + out_begin : nullptr;
+}
+
 std::size_t evaluateWith(const simd::Kernel<kernels::EvaluateResidualsFn>& kernel, const Image<Texel4>& image,
                          const LevelContext& c, const Eigen::Matrix3f& R, const Eigen::Vector3f& t, std::size_t begin,
                          std::size_t end, ResidualBuffer& out, std::size_t out_begin) {
   const kernels::ResidualInput in = residualInput(image, c, R, t);
   float* const j[6] = {out.j[0].data() + out_begin, out.j[1].data() + out_begin, out.j[2].data() + out_begin,
                        out.j[3].data() + out_begin, out.j[4].data() + out_begin, out.j[5].data() + out_begin};
-  float* const i1 = c.brightness && !out.i1.empty() ? out.i1.data() + out_begin : nullptr;
+  float* const i1 = brightnessRow(c, out, out_begin);
   return kernel.get()(in, begin, end, out.r.data() + out_begin, j, out.point.data() + out_begin, i1);
 }
 
@@ -109,7 +114,7 @@ std::size_t PhotometricDepthResidual::evaluateRows(const LevelContext& c, const 
   float* j1[6] = {};
   cols(o0, j0);
   if (o1) cols(*o1, j1);
-  float* const i1 = c.brightness && !o0.i1.empty() ? o0.i1.data() + out_begin : nullptr;
+  float* const i1 = brightnessRow(c, o0, out_begin);
   const std::size_t n = kEvaluateJoint.get()(in, begin, end, o0.r.data() + out_begin, j0,
                                              o1 ? o1->r.data() + out_begin : nullptr, j1,
                                              o0.point.data() + out_begin, i1);

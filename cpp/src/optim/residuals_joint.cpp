@@ -70,7 +70,7 @@ void bivariateScalePass(const float* rI, const float* rZ, std::size_t n, const W
 double bivariateCost(const float* rI, const float* rZ, std::size_t n, const Whitening& W, float nu,
                      double term_weight) {
   double s[2];
-  kBivariateLogSum.get()(rI, rZ, n, W.a, W.b, W.c, W.a1, 1.f / nu, W.dof > 1, s);
+  kBivariateLogSum.get()(rI, rZ, n, W.a, W.b, W.c, W.a1, 1.f / nu, s);
   return 0.5 * ((nu + W.dof) * s[0] + (nu + 1.f) * s[1]) * term_weight;
 }
 
@@ -87,10 +87,11 @@ void accumulateBivariate(const float* rI, const float* const* JI, const float* r
     const std::size_t m = std::min(kBlock, n - s);
     const float* x = rI + s;
     const float* y = rZ + s;
-    // The weights and the whitened Jacobian rows G1 = a J_I + b J_Z, G2 = c J_Z.
+    // The weights and the whitened Jacobian rows G1 = a J_I + b J_Z, G2 = c J_Z (G1 in the scaled
+    // form of bivariate_kernels.hpp with the brightness rows).
     const float* ji[6] = {JI[0] + s, JI[1] + s, JI[2] + s, JI[3] + s, JI[4] + s, JI[5] + s};
     const float* jz[6] = {JZ[0] + s, JZ[1] + s, JZ[2] + s, JZ[3] + s, JZ[4] + s, JZ[5] + s};
-    weigh(x, y, ji, jz, m, W.a, W.b, W.c, W.a1, nu, num, nu + 1.f, two, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock,
+    weigh(x, y, ji, jz, m, W.a, W.b, W.c, W.a1, nu, num, nu + 1.f, tw, w, wr1, wr2, &G1[0][0], &G2[0][0], kBlock,
           i1 ? w1 : nullptr);
     float packed[27] = {};
     const float* J1[6] = {G1[0], G1[1], G1[2], G1[3], G1[4], G1[5]};
@@ -233,18 +234,13 @@ BivariateScale iterateBivariateScale(std::size_t n, BivariateScale start, const 
   return s;
 }
 
-BivariateScale bivariateScaleStart(const float* rI, const float* rZ, std::size_t n, const BivariateScaleOptions& o,
-                                   std::vector<float>& scratch) {
+BivariateScale bivariateScaleStart(const float* rI, std::size_t n, const float* rZ, std::size_t nz,
+                                   const BivariateScaleOptions& o, std::vector<float>& scratch) {
   // The univariate t's start for each row: the MAD of an evenly strided subsample (a start of
   // the fixed-point iteration needs no exact median).
   BivariateScale s;
   if (n == 0) return floored(s, o);
-  // The depth row of the pairs that have one (r_Z not NaN).
-  std::vector<float> z;
-  z.reserve(n);
-  for (std::size_t i = 0; i < n; ++i)
-    if (rZ[i] == rZ[i]) z.push_back(rZ[i]);
-  const double si = studentTScaleStart(rI, n, scratch), sz = studentTScaleStart(z.data(), z.size(), scratch);
+  const double si = studentTScaleStart(rI, n, scratch), sz = studentTScaleStart(rZ, nz, scratch);
   s.ii = si * si;
   s.zz = sz * sz;
   s.iz = 0;

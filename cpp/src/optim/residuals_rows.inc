@@ -282,17 +282,22 @@ size_t evaluateJointBlocked(const ResidualInput& in, size_t begin, size_t end, f
       prefetch(t0);
       prefetch(t0 + 4 * in.stride);
     }
-    // The depth lookups of the points on the stride only.
-    int md = 0;
-    for (int k = 0; k < m; ++k) {
-      const int l = idx[k];
-      if (every == 1 || (s + static_cast<size_t>(l)) % every == 0) {
-        didx[md] = k;
-        dl[md] = l;
-        ++md;
+    // The depth lookups: of every point inside, or of those on the stride only.
+    int md = m;
+    const int* looked_up = idx;
+    if (every > 1) {
+      md = 0;
+      for (int k = 0; k < m; ++k) {
+        const int l = idx[k];
+        if ((s + static_cast<size_t>(l)) % every == 0) {
+          didx[md] = k;
+          dl[md] = l;
+          ++md;
+        }
       }
+      looked_up = dl;
     }
-    if (out_r2) sampleTexels(in.depth_texels, in.depth_stride, U, V, dl, md, fx, fy, SZ, SZU, SZV);
+    if (out_r2) sampleTexels(in.depth_texels, in.depth_stride, U, V, looked_up, md, fx, fy, SZ, SZU, SZV);
     sampleTexels(in.texels, in.stride, U, V, idx, m, fx, fy, S0, SU, SV);
     for (int k = 0; k < m; ++k) {
       const int l = idx[k];

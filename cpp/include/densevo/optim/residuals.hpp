@@ -68,6 +68,9 @@ class ResidualTerm {
   /// Residual rows per point: 1, or 2 for a term with a vector residual per point (the joint
   /// photometric + depth term, residuals_joint.hpp).
   virtual int rows() const { return 1; }
+  /// Whether row 0 is the photometric residual (I1 - I2), on which the affine brightness model
+  /// of LevelContext acts and whose reference intensities go to ResidualBuffer::i1.
+  virtual bool photometricRow() const { return false; }
   /// Evaluation of all rows: row k of the valid points to out[k] (rows() buffers), at the same
   /// positions in every buffer. The default is evaluate() into out[0].
   virtual std::size_t evaluateRows(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
@@ -84,6 +87,7 @@ class ResidualTerm {
 class PhotometricResidual final : public ResidualTerm {
  public:
   const char* name() const override { return "photometric"; }
+  bool photometricRow() const override { return true; }
   std::size_t evaluate(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
                        std::size_t begin, std::size_t end, ResidualBuffer& out,
                        std::size_t out_begin) const override;

@@ -36,6 +36,7 @@ class PhotometricDepthResidual final : public ResidualTerm {
   explicit PhotometricDepthResidual(int stride = 1, float max_slope = 0.f) : stride_(stride), max_slope_(max_slope) {}
   const char* name() const override { return "photometric_depth"; }
   int rows() const override { return 2; }
+  bool photometricRow() const override { return true; }
   /// Row 0 only (the photometric residuals of the points where both rows are valid).
   std::size_t evaluate(const LevelContext& ctx, const Eigen::Matrix3f& R, const Eigen::Vector3f& t,
                        std::size_t begin, std::size_t end, ResidualBuffer& out,
@@ -119,9 +120,9 @@ BivariateScale iterateBivariateScale(std::size_t n, BivariateScale start, const 
 
 /// A robust start of the iteration: diag(s_I^2, s_Z^2), floored, with s the start of the
 /// univariate t of each row (studentTScaleStart: 1.4826 MAD of an evenly strided subsample of at
-/// most 1024 residuals, or the mean |r| when that is 0), s_Z over the pairs with a depth row.
-/// `scratch` is working memory.
-BivariateScale bivariateScaleStart(const float* rI, const float* rZ, std::size_t n, const BivariateScaleOptions& o,
-                                   std::vector<float>& scratch);
+/// most 1024 residuals, or the mean |r| when that is 0): s_I over the n photometric rows rI, s_Z
+/// over the nz depth rows rZ of the pairs that have one (no NaN). `scratch` is working memory.
+BivariateScale bivariateScaleStart(const float* rI, std::size_t n, const float* rZ, std::size_t nz,
+                                   const BivariateScaleOptions& o, std::vector<float>& scratch);
 
 }  // namespace densevo
