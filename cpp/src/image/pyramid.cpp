@@ -164,6 +164,9 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
   std::size_t valid = 0;
   const kernels::UndistortIntensityRowFn intensity8 = kUndistortIntensityRow.get();
   const kernels::UndistortDepthRowFn depth8 = std::is_same_v<Src, FloatDepthSource> ? kUndistortDepthRow.get() : nullptr;
+  // The last base whose 16-float windows in its row and the next lie inside the raw image (the
+  // depth source, when it is read by depth8, has the raw intensity's size and stride).
+  const std::ptrdiff_t window_end = raw.stride * (static_cast<std::ptrdiff_t>(raw.height) - 1) - 16;
   for (int v = v0; v < v1; ++v) {
     const std::size_t row = static_cast<std::size_t>(v) * map.width;
     const int width = map.width;
@@ -174,7 +177,7 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
         // without a call per pixel.
         if (intensity8 && map.base[row + u] >= 0) {
           u = intensity8(raw.data, raw.stride, map.base.data() + row, map.ax.data() + row, map.ay.data() + row, u,
-                         width, dst);
+                         width, dst, window_end);
           if (u == width) break;
         }
         dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
@@ -189,7 +192,7 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
       for (int u = 0; u < width; ++u) {
         if constexpr (std::is_same_v<Src, FloatDepthSource>) {
           if (depth8 && base[u] >= 0) {
-            u = depth8(src.data, src.stride, base, ax, ay, u, width, dst, &n);
+            u = depth8(src.data, src.stride, base, ax, ay, u, width, dst, &n, window_end);
             if (u == width) break;
           }
         }
@@ -408,6 +411,8 @@ std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const I
   std::atomic<std::size_t> valid{0};
   forRows(threads, h, pixelCount(raw_intensity.width, raw_intensity.height), [&](int v0, int v1) {
     const kernels::UndistortHalfRowFn half8 = kUndistortHalfRow.get();
+    // The last base whose 24-float windows in its row and the next lie inside the raw images.
+    const std::ptrdiff_t window_end = stride * (static_cast<std::ptrdiff_t>(raw_intensity.height) - 1) - 24;
     std::size_t n = 0;
     for (int v = v0; v < v1; ++v) {
       const std::size_t row = static_cast<std::size_t>(v) * w;
@@ -418,7 +423,7 @@ std::size_t undistortToHalf(const ImageView<const float>& raw_intensity, const I
       float* dz = depth.row(v);
       for (int u = 0; u < w; ++u) {
         if (half8 && base[u] >= 0) {  // 8 pixels at a time while they stay inside (the same bits)
-          u = half8(raw_intensity.data, raw_depth.data, stride, base, axs, ays, u, w, di, dz, &n);
+          u = half8(raw_intensity.data, raw_depth.data, stride, base, axs, ays, u, w, di, dz, &n, window_end);
           if (u == w) break;
         }
         const std::int32_t b = base[u];

@@ -47,24 +47,75 @@ inline F8 nearMean(F8 s0, F8 s1, F8 s2, F8 s3, F8* taken) {
   *taken = any;
   return select(any, nan, div(sum, toFloat(n)));
 }
+/// The offsets of the 8 bases b from the first one, when all lie in 0..max_offset and the
+/// windows at b_0 (and one row below) lie inside the image (b_0 <= window_end): then every
+/// pair p[b], p[b + 1] of the group is in the window p[b_0 .. b_0 + max_offset + 1]. Returns
+/// false otherwise (the bases cross a raw row: the group's source points straddle two rows).
+inline bool windowOffsets(I8 b, ptrdiff_t window_end, int32_t max_offset, I8* offsets) {
+  const int32_t b0 = _mm256_cvtsi256_si32(b.v);
+  if (b0 > window_end) return false;
+  const I8 rel = sub(b, set1i(b0));
+  *offsets = rel;
+  return (signBits(cmpGt(rel, set1i(max_offset))) | signBits(cmpGt(set1i(0), rel))) == 0;
+}
+
+/// first = (w[rel_0], ..., w[rel_7]), second = (w[rel_0 + 1], ..., w[rel_7 + 1]) of the 16
+/// floats w from p (every rel in 0..14): two loads and four lane permutes take the place of
+/// gatherPairs, which costs several times as much on AMD's cores. The same values are read, so
+/// the results are those of the gathers.
+inline void windowPairs(const float* p, I8 rel, F8& first, F8& second) {
+  const F8 w0 = load8(p), w1 = load8(p + 8);
+  const I8 seven = set1i(7);
+  const I8 next = add(rel, set1i(1));
+  // permute takes the low 3 bits of each index: lane k of w0 or of w1, chosen by rel >= 8.
+  first = select(asFloat(cmpGt(rel, seven)), permute(w0, rel), permute(w1, rel));
+  second = select(asFloat(cmpGt(next, seven)), permute(w0, next), permute(w1, next));
+}
+
+/// windowPairs from the 24 floats w from p (every rel in 0..22), for the bases of a half-size
+/// map, which step by about 2 raw pixels.
+inline void windowPairs24(const float* p, I8 rel, F8& first, F8& second) {
+  const F8 w0 = load8(p), w1 = load8(p + 8), w2 = load8(p + 16);
+  const I8 seven = set1i(7), fifteen = set1i(15);
+  auto pick = [&](I8 r) {
+    const F8 low = select(asFloat(cmpGt(r, seven)), permute(w0, r), permute(w1, r));
+    return select(asFloat(cmpGt(r, fifteen)), low, permute(w2, r));
+  };
+  first = pick(rel);
+  second = pick(add(rel, set1i(1)));
+}
+
+/// The four raw texels around each of the 8 lanes' source points: (p00, p01) from the row at
+/// the bases and (p10, p11) from the row below, by windows where the bases allow it.
+inline void texelQuads(const float* p, ptrdiff_t stride, I8 b, ptrdiff_t window_end, F8& p00, F8& p01, F8& p10,
+                       F8& p11) {
+  I8 rel;
+  if (windowOffsets(b, window_end, 14, &rel)) {
+    const float* w = p + _mm256_cvtsi256_si32(b.v);
+    windowPairs(w, rel, p00, p01);
+    windowPairs(w + stride, rel, p10, p11);
+  } else {
+    gatherPairs(p, b, p00, p01);
+    gatherPairs(p + stride, b, p10, p11);
+  }
+}
 }  // namespace
 
 int undistortIntensityRow(const float* p, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
-                          int u, int width, float* dst) {
+                          int u, int width, float* dst, ptrdiff_t window_end) {
   for (; u + 8 <= width; u += 8) {
     const I8 b = load8i(base + u);
     if (signBits(b) != 0) break;  // a negative index: outside the raw image
     const F8 fx = load8(ax + u), fy = load8(ay + u);
     F8 p00, p01, p10, p11;
-    gatherPairs(p, b, p00, p01);
-    gatherPairs(p + stride, b, p10, p11);
+    texelQuads(p, stride, b, window_end, p00, p01, p10, p11);
     store8(dst + u, lerp(lerp(p00, p01, fx), lerp(p10, p11, fx), fy));
   }
   return u;
 }
 
 int undistortDepthRow(const float* p, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay, int u,
-                      int width, float* dst, size_t* valid) {
+                      int width, float* dst, size_t* valid, ptrdiff_t window_end) {
   const F8 tol = set1(0.02f), half = set1(0.5f);
   size_t n = 0;
   for (; u + 8 <= width; u += 8) {
@@ -72,8 +123,7 @@ int undistortDepthRow(const float* p, ptrdiff_t stride, const int32_t* base, con
     if (signBits(b) != 0) break;
     const F8 fx = load8(ax + u), fy = load8(ay + u);
     F8 a, bb, c, d;
-    gatherPairs(p, b, a, bb);
-    gatherPairs(p + stride, b, c, d);
+    texelQuads(p, stride, b, window_end, a, bb, c, d);
     // With all four valid (ordered) min and max have no NaN to disagree about.
     const F8 lo = min(min(a, bb), min(c, d));
     const F8 hi = max(max(a, bb), max(c, d));
@@ -126,18 +176,28 @@ int gradientRow(const float* r, const float* up, const float* dn, int w, float* 
 }
 
 int undistortHalfRow(const float* pi, const float* pz, ptrdiff_t stride, const int32_t* base, const float* ax,
-                     const float* ay, int u, int width, float* dst_i, float* dst_z, size_t* valid) {
+                     const float* ay, int u, int width, float* dst_i, float* dst_z, size_t* valid,
+                     ptrdiff_t window_end) {
   size_t n = 0;
   for (; u + 8 <= width; u += 8) {
     const I8 b = load8i(base + u);
     if (signBits(b) != 0) break;  // a negative index: outside the raw image
     const F8 fx = load8(ax + u), fy = load8(ay + u);
     F8 p00, p01, p10, p11, z00, z01, z10, z11, taken;
-    gatherPairs(pi, b, p00, p01);
-    gatherPairs(pi + stride, b, p10, p11);
+    I8 rel;
+    if (windowOffsets(b, window_end, 22, &rel)) {
+      const ptrdiff_t b0 = _mm256_cvtsi256_si32(b.v);
+      windowPairs24(pi + b0, rel, p00, p01);
+      windowPairs24(pi + b0 + stride, rel, p10, p11);
+      windowPairs24(pz + b0, rel, z00, z01);
+      windowPairs24(pz + b0 + stride, rel, z10, z11);
+    } else {
+      gatherPairs(pi, b, p00, p01);
+      gatherPairs(pi + stride, b, p10, p11);
+      gatherPairs(pz, b, z00, z01);
+      gatherPairs(pz + stride, b, z10, z11);
+    }
     store8(dst_i + u, lerp(lerp(p00, p01, fx), lerp(p10, p11, fx), fy));
-    gatherPairs(pz, b, z00, z01);
-    gatherPairs(pz + stride, b, z10, z11);
     const F8 z = nearMean(z00, z01, z10, z11, &taken);
     store8(dst_z + u, z);
     n += static_cast<size_t>(popcount32(static_cast<uint32_t>(signBits(taken))));

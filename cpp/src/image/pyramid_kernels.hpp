@@ -13,23 +13,27 @@ namespace kernels {
 
 /// Undistorted intensity of row pixels [u, width) of a map row (base, ax, ay: the map's row)
 /// from the packed raw image raw (row stride `stride`) into dst; stops at a group with a pixel
-/// outside the raw image (base < 0).
+/// outside the raw image (base < 0). `window_end`: the largest base b0 for which the 16 floats
+/// from raw + b0 and from raw + b0 + stride lie inside the raw image (a group whose bases all
+/// lie within b0..b0 + 14 for such a b0 reads them with two loads per row instead of gathers).
 using UndistortIntensityRowFn = int (*)(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax,
-                                        const float* ay, int u, int width, float* dst);
+                                        const float* ay, int u, int width, float* dst, ptrdiff_t window_end);
 /// Undistorted depth likewise (the 2 % rule of undistortDepthPixel); adds the number of valid
 /// (non-NaN) depths written to *valid.
 using UndistortDepthRowFn = int (*)(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax,
-                                    const float* ay, int u, int width, float* dst, size_t* valid);
+                                    const float* ay, int u, int width, float* dst, size_t* valid,
+                                    ptrdiff_t window_end);
 /// Outputs [0, n) of downsampleDepthRow (n <= w, a multiple of 8) from input rows r0, r1;
 /// returns n.
 using DownsampleDepthRowFn = int (*)(const float* r0, const float* r1, float* dst, int w);
 /// Level 1 of undistortToHalf on map-row pixels [u, width): intensity (bilinear, as
 /// undistortIntensityRow) and depth (the 3 % rule of downsampleDepthRow on the 2x2 raw
 /// neighbourhood) from packed raw images of row stride `stride`; stops at a group with a pixel
-/// outside the raw image; adds the number of valid depths written to *valid.
+/// outside the raw image; adds the number of valid depths written to *valid. `window_end`: as
+/// for UndistortIntensityRowFn, for windows of 24 floats.
 using UndistortHalfRowFn = int (*)(const float* raw_intensity, const float* raw_depth, ptrdiff_t stride,
                                    const int32_t* base, const float* ax, const float* ay, int u, int width,
-                                   float* dst_intensity, float* dst_depth, size_t* valid);
+                                   float* dst_intensity, float* dst_depth, size_t* valid, ptrdiff_t window_end);
 
 /// Interior (value, d/du, d/dv, 0) texels of a row r with its upper and lower neighbours up,
 /// dn, from column 1 on, 8 at a time, while a group ends before column w - 1; returns the
@@ -57,15 +61,15 @@ DENSEVO_PYRAMID_ROW_KERNELS
 namespace avx2 {
 DENSEVO_PYRAMID_ROW_KERNELS
 int undistortIntensityRow(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
-                          int u, int width, float* dst);
+                          int u, int width, float* dst, ptrdiff_t window_end);
 int undistortDepthRow(const float* raw, ptrdiff_t stride, const int32_t* base, const float* ax, const float* ay,
-                      int u, int width, float* dst, size_t* valid);
+                      int u, int width, float* dst, size_t* valid, ptrdiff_t window_end);
 int downsampleDepthRow(const float* r0, const float* r1, float* dst, int w);
 int downsampleIntensityRow(const float* r0, const float* r1, float* dst, int w);
 int gradientRow(const float* r, const float* up, const float* dn, int w, float* dst);
 int undistortHalfRow(const float* raw_intensity, const float* raw_depth, ptrdiff_t stride, const int32_t* base,
                      const float* ax, const float* ay, int u, int width, float* dst_intensity, float* dst_depth,
-                     size_t* valid);
+                     size_t* valid, ptrdiff_t window_end);
 }  // namespace avx2
 #undef DENSEVO_PYRAMID_ROW_KERNELS
 
