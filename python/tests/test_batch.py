@@ -144,6 +144,8 @@ def test_plan_input_flags_and_prefetch(sequences, tmp_path):
     plain = Plan(sequences=[str(sequences / "seq_a")], prefetch=0).jobs()[0]
     assert plain.key() == Plan(sequences=[str(sequences / "seq_a")], prefetch=3).jobs()[0].key()
     for text, match in (('prefetch = -1', "prefetch: expected an integer >= 0"),
+                        ('frame_cache_mb = -1', "frame_cache_mb: expected an integer >= 0"),
+                        ('frame_cache_mb = 1.5', "frame_cache_mb: expected an integer >= 0"),
                         ('dataloader = "png"', "dataloader 'png': expected one of tum")):
         plan_file.write_text(f'sequences = ["a"]\n{text}\n')
         with pytest.raises(ValueError, match=match):
@@ -197,6 +199,91 @@ def test_job_equals_densevo_run_and_is_skipped_when_finished(sequences, tmp_path
     assert result.status == "ok" and result.metrics["frames"] == 5
     assert (folder / "trajectory.txt").read_bytes() == serial_run(
         sequences / "seq_a", tmp_path / "serial5.txt", {"weight": "huber"}, "--max-frames", 5)
+
+
+def test_jobs_of_one_sequence_share_its_decoded_frames(sequences, tmp_path, monkeypatch):
+    """Jobs run in turn in one task decode each frame once, with the results of separate runs."""
+    from densevo.io import tum
+
+    decoded = []
+    real = tum.read_frame_pair
+
+    def counting(rgb_path, depth_path):
+        decoded.append(Path(rgb_path).name)
+        return real(rgb_path, depth_path)
+
+    monkeypatch.setattr(tum, "read_frame_pair", counting)
+    # One job alone reads every frame, and a few more while its input is opened.
+    single = Plan(sequences=[str(sequences / "seq_a")], output=tmp_path / "single",
+                  grid=[("weight", ["huber"])]).jobs()[0]
+    assert batch_job.run_job(single)["status"] == "ok"
+    alone = len(decoded)
+    opening = alone - FRAMES
+    assert 0 <= opening < FRAMES
+    decoded.clear()
+
+    plan = Plan(sequences=[str(sequences / "seq_a"), str(sequences / "seq_b")],
+                output=tmp_path / "out", grid=[("weight", ["huber", "student_t"])])
+    specs = plan.jobs()
+    assert len({s.input_key() for s in specs}) == 2
+    assert specs[0].input_key() == specs[1].input_key() != specs[2].input_key()
+
+    results = batch_job.run_jobs_in_turn(specs, 1 << 30)
+    assert [r["status"] for r in results] == ["ok"] * 4
+    # Each sequence's frames were tracked from the decoding of its first job only.
+    assert len(decoded) == 2 * (alone + opening)
+    for spec in specs:
+        weight = spec.config["weight"]
+        expected = serial_run(Path(spec.sequence), tmp_path / f"{spec.sequence_name}_{weight}.txt",
+                              {"weight": weight})
+        assert (Path(spec.folder) / "trajectory.txt").read_bytes() == expected, spec.folder
+
+    # A budget of one frame keeps one frame; without a budget every job decodes its own.
+    first = tum.load_sequence(sequences / "seq_a")
+    frame = sum(a.nbytes for a in real(first.rgb_paths[0], first.depth_paths[0]))
+    for budget, decodes in ((frame, alone + opening + FRAMES - 1), (0, 2 * alone)):
+        decoded.clear()
+        shutil.rmtree(tmp_path / "out")
+        results = batch_job.run_jobs_in_turn(specs[:2], budget)
+        assert [r["status"] for r in results] == ["ok", "ok"] and len(decoded) == decodes
+        assert (Path(specs[1].folder) / "trajectory.txt").read_bytes() == (
+            tmp_path / "seq_a_student_t.txt").read_bytes()
+
+    # A task run again (its worker was lost) does not run its finished jobs again.
+    decoded.clear()
+    again = batch_job.run_jobs_in_turn(specs[:2], 1 << 30)
+    assert [r["status"] for r in again] == ["cached", "cached"] and decoded == []
+
+
+def test_cached_frames_are_read_only(sequences):
+    from densevo.io import load_sequence
+
+    cache = batch_job.FrameCache(1 << 30)
+    seq = load_sequence(sequences / "seq_a")
+    cache.attach(seq, "a", keep=True)
+    rgb, depth = seq.read_frame(2)
+    assert not rgb.flags.writeable and not depth.flags.writeable
+    assert seq.read_frame(2)[0] is rgb and (cache.hits, cache.misses) == (1, 1)
+    assert cache.bytes == rgb.nbytes + depth.nbytes
+    cache.drop("a")
+    assert cache.bytes == 0 and seq.read_frame(2)[0] is not rgb
+
+
+def test_task_groups_share_inputs_without_idling_cpus(sequences):
+    from densevo.batch.runner import task_groups
+
+    two_by_two = Plan(sequences=[str(sequences / "seq_a"), str(sequences / "seq_b")],
+                      grid=[("weight", ["huber", "student_t"])]).jobs()
+    assert task_groups(two_by_two, 2) == [[0, 1], [2, 3]]
+    assert task_groups(two_by_two, 1) == [[0, 1], [2, 3]]
+    # More CPUs than inputs: the jobs of an input are split so that every CPU gets a task.
+    assert task_groups(two_by_two, 3) == [[0], [1], [2, 3]]
+    assert task_groups(two_by_two, 8) == [[0], [1], [2], [3]]
+    assert task_groups(two_by_two, 2, share=False) == [[0], [1], [2], [3]]
+    one_by_four = Plan(sequences=[str(sequences / "seq_a")],
+                       grid=[("align.levels", [1, 2, 3, 4])]).jobs()
+    assert task_groups(one_by_four, 2) == [[0, 1], [2, 3]]
+    assert task_groups(one_by_four, 1) == [[0, 1, 2, 3]]
 
 
 def to_frames_folder(seq: Path, out: Path) -> Path:

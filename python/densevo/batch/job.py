@@ -13,6 +13,11 @@ A job decodes its frames in its own thread unless its spec sets ``prefetch`` (th
 asks Ray for one CPU more, :attr:`JobSpec.cpus`): a job uses the CPUs it declares. Reading
 ahead does not change the results.
 
+Jobs of one input can run one after the other in one task (:func:`run_jobs_in_turn`): the first
+keeps the frames it decodes in a :class:`FrameCache` and the others read them from there, so a
+sweep decodes each image once (decoding a 640x480 TUM frame costs more CPU than tracking it).
+The cached arrays are the decoded ones, read-only, so the results are those of separate runs.
+
 Folder of a job::
 
     options.json            every option of the run, as a ``densevo run --config`` file
@@ -42,7 +47,7 @@ import time
 import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 from ..cli import inputs
 from ..cli.run import _image_size as image_size, track_and_report
@@ -52,8 +57,8 @@ from ..io.resume import sidecar_path
 from ..options import OdometryOptions, build_options
 from .plan import JobSpec
 
-__all__ = ["DONE", "JobResult", "METRICS", "OPTIONS", "TRAJECTORY", "finished", "one_line",
-           "run_job"]
+__all__ = ["DONE", "FrameCache", "JobResult", "METRICS", "OPTIONS", "TRAJECTORY", "finished",
+           "one_line", "run_job", "run_jobs_in_turn"]
 
 TRAJECTORY = "trajectory.txt"
 OPTIONS = "options.json"
@@ -159,7 +164,52 @@ def _input_args(spec: JobSpec) -> argparse.Namespace:
     )
 
 
-def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
+class FrameCache:
+    """Decoded frames of the inputs of a task, kept for the jobs that read them after the first.
+
+    :meth:`attach` makes a sequence's ``read_frame`` answer from the cache where it can; frames
+    read while ``keep`` is set are stored, as long as they fit in ``budget_bytes`` (a frame that
+    does not fit is decoded again by the next job). Arrays are stored and handed out
+    read-only, so no job can change what another one reads.
+    """
+
+    def __init__(self, budget_bytes: int) -> None:
+        self.budget_bytes = max(0, int(budget_bytes))
+        self.bytes = 0
+        self.hits = 0
+        self.misses = 0
+        self._frames: Dict[Any, Any] = {}
+
+    def attach(self, sequence: Any, input_key: str, keep: bool) -> None:
+        read = sequence.read_frame
+
+        def read_frame(index: int):
+            key = (input_key, int(index))
+            frame = self._frames.get(key)
+            if frame is not None:
+                self.hits += 1
+                return frame
+            self.misses += 1
+            rgb, depth = read(index)
+            rgb.setflags(write=False)
+            depth.setflags(write=False)
+            size = rgb.nbytes + depth.nbytes
+            if keep and self.bytes + size <= self.budget_bytes:
+                self._frames[key] = (rgb, depth)
+                self.bytes += size
+            return rgb, depth
+
+        sequence.read_frame = read_frame
+
+    def drop(self, input_key: str) -> None:
+        """Forget the frames of one input (its last job has run)."""
+        for key in [k for k in self._frames if k[0] == input_key]:
+            rgb, depth = self._frames.pop(key)
+            self.bytes -= rgb.nbytes + depth.nbytes
+
+
+def _track(spec: JobSpec, folder: Path, may_resume: bool,
+           cache: Optional[FrameCache] = None, keep: bool = False) -> JobResult:
     options = build_options(spec.config, source=f"configuration {spec.config_name}")
     # The input is opened as densevo run opens it: the same loaders, camera and depth scale.
     opened = inputs.open_input(
@@ -167,6 +217,8 @@ def _track(spec: JobSpec, folder: Path, may_resume: bool) -> JobResult:
         depth_scale_given=inputs.config_sets_depth_scale(spec.config),
         tum_camera=resolve_camera, image_size=image_size,
     )
+    if cache is not None:
+        cache.attach(opened.sequence, spec.input_key(), keep)
     try:
         return _track_opened(spec, folder, may_resume, opened, options)
     finally:
@@ -223,10 +275,12 @@ def _track_opened(spec: JobSpec, folder: Path, may_resume: bool, opened: inputs.
                    metrics=metrics)
 
 
-def run_job(spec: JobSpec) -> Dict[str, Any]:
+def run_job(spec: JobSpec, cache: Optional[FrameCache] = None,
+            keep: bool = False) -> Dict[str, Any]:
     """Run one job into ``spec.folder``; returns :meth:`JobResult.to_dict` (never raises for a
     bad input or a failing run: that is a ``failed`` result with the one-line error, also
-    written at the end of the job's log)."""
+    written at the end of the job's log). With a ``cache``, frames are read through it and,
+    with ``keep``, stored for later jobs of the same input (:class:`FrameCache`)."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     folder = Path(spec.folder)
     try:
@@ -241,7 +295,7 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
         return result.to_dict()
     with log, contextlib.redirect_stderr(log):
         try:
-            result = _track(spec, folder, may_resume)
+            result = _track(spec, folder, may_resume, cache, keep)
         except Exception as exc:  # noqa: BLE001 - isolated: reported, the other jobs go on
             result = _result(spec, "failed", error=one_line(exc))
             if not isinstance(exc, (DensevoError, ValueError, OSError)):
@@ -252,3 +306,32 @@ def run_job(spec: JobSpec) -> Dict[str, Any]:
     result.seconds = time.perf_counter() - t0
     result.cpu_seconds = time.process_time() - cpu0
     return result.to_dict()
+
+
+def run_jobs_in_turn(specs: List[JobSpec], frame_cache_bytes: int) -> List[Dict[str, Any]]:
+    """Run ``specs`` one after the other in this process (one task of the batch): the results
+    in order, as :func:`run_job` returns them. Jobs of the same input share its decoded frames
+    through one :class:`FrameCache` of ``frame_cache_bytes``. Jobs already finished (a task
+    run again after its worker was lost) are not run again; after an interrupted job the
+    others are reported interrupted without running."""
+    cache = FrameCache(frame_cache_bytes)
+    later: Dict[str, int] = {}
+    for spec in specs:
+        later[spec.input_key()] = later.get(spec.input_key(), 0) + 1
+    out: List[Dict[str, Any]] = []
+    stopped = False
+    for spec in specs:
+        key = spec.input_key()
+        later[key] -= 1
+        cached = finished(spec)
+        if stopped:
+            out.append(_result(spec, "interrupted", error="interrupted").to_dict())
+        elif cached is not None:
+            out.append(cached.to_dict())
+        else:
+            result = run_job(spec, cache, keep=later[key] > 0)
+            out.append(result)
+            stopped = result["status"] == "interrupted"
+        if later[key] == 0:
+            cache.drop(key)
+    return out

@@ -17,6 +17,8 @@ A plan is a TOML (or JSON) file::
                                     # camera_info_topic, like the densevo run flags
     prefetch = 0                    # optional; frames decoded ahead in a second thread, like
                                     # densevo run --prefetch (default 0; > 0 asks for one CPU more)
+    frame_cache_mb = 2048           # optional; memory of a task for the decoded frames that the
+                                    # jobs of one sequence share (0: every job decodes its own)
 
     [config]                        # the base configuration, as a densevo run --config file
     use_prior = true                # (or: config = "base.toml")
@@ -29,7 +31,8 @@ A plan is a TOML (or JSON) file::
 
 Relative paths are taken from the plan file's folder. Every (sequence, configuration) pair is
 one :class:`JobSpec`; a configuration is named after its grid values (``weight=huber,levels=3``,
-or ``base`` without a grid).
+or ``base`` without a grid). Jobs of the same input (:meth:`JobSpec.input_key`) can share its
+decoded frames (see :mod:`densevo.batch.runner`).
 """
 
 from __future__ import annotations
@@ -47,16 +50,20 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 from ..io.config import read_config
 from ..errors import InputError
 
-__all__ = ["JobSpec", "Plan", "format_value", "parse_grid_arg", "read_plan"]
+__all__ = ["DEFAULT_FRAME_CACHE_MB", "JobSpec", "Plan", "format_value", "parse_grid_arg",
+           "read_plan"]
 
 _SECTIONS = ("align", "odometry")
 _PLAN_KEYS = (
     "sequences", "output", "address", "mode", "threads", "max_frames", "camera", "depth_scale",
     "num_cpus", "config", "grid", "dataloader", "rgb_topic", "depth_topic", "camera_info_topic",
-    "prefetch",
+    "prefetch", "frame_cache_mb",
 )
 #: The input flags of densevo run that a plan may set for all its sequences.
 INPUT_FLAGS = ("dataloader", "rgb_topic", "depth_topic", "camera_info_topic")
+#: Memory (MiB) a task may hold for the decoded frames shared by the jobs of one sequence: 2 GiB
+#: holds about 1400 frames of 640x480 colour and depth.
+DEFAULT_FRAME_CACHE_MB = 2048
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=,+@-]")
 
@@ -103,6 +110,13 @@ class JobSpec:
         """The dataloader flags that are set (``densevo run --dataloader`` etc.)."""
         return {name: getattr(self, name) for name in INPUT_FLAGS
                 if getattr(self, name) is not None}
+
+    def input_key(self) -> str:
+        """What the decoded frames of the job depend on: the input and how it is read (not the
+        configuration, camera or frame count). Jobs with equal keys read the same images."""
+        key = {"sequence": self.sequence}
+        key.update(self.input_flags())
+        return json.dumps(key, sort_keys=True)
 
     def key(self) -> Dict[str, Any]:
         """What a finished job must have been run with to be skipped (JSON-ready). The
@@ -218,6 +232,7 @@ class Plan:
     depth_topic: Optional[str] = None
     camera_info_topic: Optional[str] = None
     prefetch: int = 0
+    frame_cache_mb: int = DEFAULT_FRAME_CACHE_MB
     root: Path = Path(".")
     warnings: List[str] = field(default_factory=list)
 
@@ -371,6 +386,11 @@ def read_plan(path: Any) -> Plan:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise InputError(f"{where}: prefetch: expected an integer >= 0, got {value!r}")
         plan.prefetch = value
+    if "frame_cache_mb" in data:
+        value = data["frame_cache_mb"]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise InputError(f"{where}: frame_cache_mb: expected an integer >= 0, got {value!r}")
+        plan.frame_cache_mb = value
     if "depth_scale" in data:
         value = data["depth_scale"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:

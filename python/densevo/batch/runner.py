@@ -1,11 +1,18 @@
 """Running a plan's jobs as Ray tasks, locally or on a cluster.
 
-Scheduling, placement and retries are Ray's: every job is one task that asks for the CPUs it
-uses (:attr:`~densevo.batch.plan.JobSpec.cpus`: its alignment threads, plus one when it decodes
-frames ahead in a second thread), so Ray runs as many jobs at once as there are free CPUs and
-they do not oversubscribe them. Only the small :class:`~densevo.batch.plan.JobSpec` and the result dict pass through
-the object store; the workers read the sequences from their paths and write into the output
-folder, so on a cluster both must be on storage that every node sees under the same path.
+Scheduling, placement and retries are Ray's: every task asks for the CPUs its jobs use
+(:attr:`~densevo.batch.plan.JobSpec.cpus`: their alignment threads, plus one when they decode
+frames ahead in a second thread), so Ray runs as many tasks at once as there are free CPUs and
+they do not oversubscribe them. Only the small :class:`~densevo.batch.plan.JobSpec` s and the
+result dicts pass through the object store; the workers read the sequences from their paths
+and write into the output folder, so on a cluster both must be on storage that every node sees
+under the same path.
+
+A task is one job, or several jobs of the same input run one after the other
+(:func:`task_groups`): decoding the images takes more CPU than tracking them, so the jobs after
+the first read the frames the first decoded (:func:`~densevo.batch.job.run_jobs_in_turn`; the
+task asks Ray for that memory too). The jobs of an input are split into as many tasks as it
+takes to keep every CPU busy, so sharing never leaves a CPU idle that separate jobs would use.
 """
 
 from __future__ import annotations
@@ -21,10 +28,10 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, TextIO
 
 from ..errors import DensevoError
-from .job import JobResult, finished, run_job
-from .plan import JobSpec
+from .job import JobResult, finished, run_jobs_in_turn
+from .plan import DEFAULT_FRAME_CACHE_MB, JobSpec
 
-__all__ = ["BatchResult", "RayMissingError", "connect", "import_ray", "run_jobs"]
+__all__ = ["BatchResult", "RayMissingError", "connect", "import_ray", "run_jobs", "task_groups"]
 
 #: Object store of a local Ray: results are a few kilobytes each, so the minimum Ray accepts is
 #: ample (its default is 30 % of the memory).
@@ -127,6 +134,28 @@ def _check_resources(ray: Any, jobs: List[JobSpec]) -> None:
             )
 
 
+def task_groups(jobs: List[JobSpec], slots: int, share: bool = True) -> List[List[int]]:
+    """Indices of ``jobs`` per task. With ``share``, the jobs of one input
+    (:meth:`~densevo.batch.plan.JobSpec.input_key`) go into one task, and the largest task is
+    split in two while there are fewer tasks than ``slots`` (the tasks that fit on the CPUs at
+    once) and a task holds more than one job; each task keeps its jobs in plan order. Without
+    ``share`` every job is its own task."""
+    if not share:
+        return [[i] for i in range(len(jobs))]
+    by_input: Dict[str, List[int]] = {}
+    for i, spec in enumerate(jobs):
+        by_input.setdefault(spec.input_key(), []).append(i)
+    groups = list(by_input.values())
+    while len(groups) < slots:
+        largest = max(range(len(groups)), key=lambda k: (len(groups[k]), -k))
+        group = groups[largest]
+        if len(group) < 2:
+            break
+        half = (len(group) + 1) // 2
+        groups[largest:largest + 1] = [group[:half], group[half:]]
+    return sorted(groups, key=lambda g: g[0])
+
+
 def run_jobs(
     jobs: List[JobSpec],
     *,
@@ -135,11 +164,14 @@ def run_jobs(
     on_result: Optional[Callable[[JobResult], Any]] = None,
     stream: Optional[TextIO] = None,
     progress: Optional[bool] = None,
+    frame_cache_mb: int = DEFAULT_FRAME_CACHE_MB,
 ) -> BatchResult:
     """Run ``jobs``: the finished ones (:func:`~densevo.batch.job.finished`) are skipped, the
-    others run as Ray tasks. ``on_result`` is called with each result as it arrives (cached
-    ones first). The progress bar (tqdm, on ``stream``, default stderr) counts jobs; it is
-    drawn only on a terminal unless ``progress`` says otherwise."""
+    others run as Ray tasks (:func:`task_groups`; ``frame_cache_mb`` is the memory a task may
+    hold for the frames its jobs share, 0 makes every job a task of its own). ``on_result`` is
+    called with each result as it arrives (cached ones first). The progress bar (tqdm, on
+    ``stream``, default stderr) counts jobs; it is drawn only on a terminal unless ``progress``
+    says otherwise."""
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -174,29 +206,49 @@ def run_jobs(
             ray_seconds = time.perf_counter() - t_ray
             try:
                 _check_resources(ray, [jobs[i] for i in todo])
-                task = ray.remote(max_retries=TASK_RETRIES)(run_job)
-                pending: Dict[Any, int] = {
-                    task.options(num_cpus=jobs[i].cpus, name=f"densevo {jobs[i].folder}")
-                    .remote(jobs[i]): i
-                    for i in todo
-                }
+                cpus = ray.cluster_resources().get("CPU", 1)
+                widest = max(jobs[i].cpus for i in todo)
+                slots = max(1, int(cpus // widest))
+                cache_bytes = int(frame_cache_mb) * 1024 * 1024
+                groups = [[todo[k] for k in group] for group in task_groups(
+                    [jobs[i] for i in todo], slots, cache_bytes > 0)]
+                # Tasks that run at once must fit in Ray's memory with their caches; a smaller
+                # cache only means that some frames are decoded again.
+                memory = ray.cluster_resources().get("memory", 0)
+                if memory > 0:
+                    cache_bytes = min(cache_bytes, int(0.5 * memory / min(slots, len(groups))))
+                task = ray.remote(max_retries=TASK_RETRIES)(run_jobs_in_turn)
+                pending: Dict[Any, List[int]] = {}
+                for group in groups:
+                    specs = [jobs[i] for i in group]
+                    shared = len({s.input_key() for s in specs}) < len(specs)
+                    resources = {"num_cpus": max(s.cpus for s in specs)}
+                    if shared:
+                        resources["memory"] = cache_bytes
+                    name = f"densevo {specs[0].folder}" + (
+                        f" (+{len(specs) - 1})" if len(specs) > 1 else "")
+                    ref = task.options(name=name, **resources).remote(
+                        specs, cache_bytes if shared else 0)
+                    pending[ref] = group
                 try:
                     while pending:
                         done, _ = ray.wait(list(pending), num_returns=1)
                         for ref in done:
-                            i = pending.pop(ref)
+                            group = pending.pop(ref)
                             try:
-                                result = JobResult(**ray.get(ref))
+                                dicts = ray.get(ref)
+                                arrived = [JobResult(**d) for d in dicts]
                             except Exception as exc:  # noqa: BLE001 - a lost worker, etc.
-                                spec = jobs[i]
-                                result = JobResult(
-                                    sequence=spec.sequence, sequence_name=spec.sequence_name,
-                                    config_name=spec.config_name, folder=spec.folder,
+                                arrived = [JobResult(
+                                    sequence=jobs[i].sequence,
+                                    sequence_name=jobs[i].sequence_name,
+                                    config_name=jobs[i].config_name, folder=jobs[i].folder,
                                     status="failed", error=_first_line(exc),
-                                )
-                            results[i] = result
-                            bar.update(1)
-                            report(result)
+                                ) for i in group]
+                            for i, result in zip(group, arrived):
+                                results[i] = result
+                                bar.update(1)
+                                report(result)
                 except KeyboardInterrupt:
                     # A cancelled task gets a SIGINT: its run stops after the current frame
                     # and leaves files that the next batch resumes. Wait for that (a little).

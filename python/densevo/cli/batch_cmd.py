@@ -53,6 +53,9 @@ def add_parser(sub: Any, parents: List[argparse.ArgumentParser]) -> None:
     p.add_argument("--prefetch", type=nonnegative_int, default=None, metavar="N",
                    help="frames each job decodes ahead in a second thread (default 0: in the "
                         "job's thread; N > 0 makes each task ask for one CPU more)")
+    p.add_argument("--frame-cache-mb", type=nonnegative_int, default=None, metavar="MB",
+                   help="memory of a task for the decoded frames that the jobs of one sequence "
+                        "share (default 2048; 0: every job decodes its own frames)")
     p.add_argument("--address", default=None,
                    help="Ray cluster: 'auto' or ray://host:port (default: a local Ray)")
     p.add_argument("--num-cpus", type=_positive_int, default=None,
@@ -81,7 +84,7 @@ def _plan(args: argparse.Namespace):
         grid[key] = values
     plan.grid = list(grid.items())
     for name in ("mode", "threads", "max_frames", "camera", "address", "num_cpus", "dataloader",
-                 "rgb_topic", "depth_topic", "camera_info_topic", "prefetch"):
+                 "rgb_topic", "depth_topic", "camera_info_topic", "prefetch", "frame_cache_mb"):
         value = getattr(args, name)
         if value is not None:
             setattr(plan, name, value)
@@ -119,7 +122,8 @@ def batch_command(args: argparse.Namespace) -> int:
                        file=err)
 
     result = runner.run_jobs(jobs, address=plan.address, num_cpus=plan.num_cpus,
-                             on_result=on_result, stream=err)
+                             on_result=on_result, stream=err,
+                             frame_cache_mb=plan.frame_cache_mb)
     output = plan.output_dir()
     files = summary.write_summary(result.results, output, plot=not args.no_plot)
     counts = {}
