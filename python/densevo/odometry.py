@@ -335,7 +335,6 @@ class Odometry:
 
         keyframe_mode = self._options.mode == "keyframe"
         velocity = self._velocity()
-        T_world_pred = _nearest_rigid(self._T_world_last @ _inverse(velocity))
         if keyframe_mode or self._ref_index != self._last_index:
             # The reference is not the last frame (a keyframe, or the last good frame before
             # failed ones). T_cur_kf predicted = T_cur_last * T_last_kf.
@@ -363,7 +362,7 @@ class Odometry:
             covariance = np.array(result.covariance, dtype=np.float64)
         else:
             T_cur_ref = initial
-            T_world_cur = T_world_pred
+            T_world_cur = _nearest_rigid(self._T_world_last @ _inverse(velocity))  # predicted
             covariance = UNKNOWN_COVARIANCE.copy()
             self.failures += 1
 
