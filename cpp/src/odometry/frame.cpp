@@ -257,10 +257,11 @@ float binEdge(int b) {
 }
 
 /// The k-th smallest (0-based, k < n) of the n values counted in hist, interpolated linearly
-/// inside its bin as if the bin's values were spread evenly over it.
-float binnedOrderStatistic(const std::uint32_t* hist, std::size_t k) {
+/// inside its bin as if the bin's values were spread evenly over it. Bins below `first` are
+/// empty (the scan starts there).
+float binnedOrderStatistic(const std::uint32_t* hist, int first, std::size_t k) {
   std::size_t below = 0;
-  for (int b = 0; b < kBins; ++b) {
+  for (int b = first; b < kBins; ++b) {
     if (below + hist[b] > k) {
       const float lo = binEdge(b), hi = binEdge(b + 1);
       const float at = (static_cast<float>(k - below) + 0.5f) / static_cast<float>(hist[b]);
@@ -286,19 +287,26 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, const Select
   std::vector<double> sum_g(nblocks, 0.0);
   std::vector<std::size_t> count(nblocks, 0);
   parallelFor(threads, nby, [&](int by) {
+    // Zeroed once; each block counts into bins [lo, hi] and clears them again, and the scans
+    // start at lo: a block's 64 samples fill a few of the 176 bins, and scanning and clearing
+    // all of them cost more than counting.
     std::uint32_t hist[kBins];
+    std::fill(hist, hist + kBins, 0u);
     const int v0 = 1 + by * B, v1 = std::min(v0 + B, h - 1);
     for (int bx = 0; bx < nbx; ++bx) {
       const int u0 = 1 + bx * B, u1 = std::min(u0 + B, w - 1);
-      std::fill(hist, hist + kBins, 0u);
       std::size_t n = 0;
       double s = 0;
+      int lo = kBins, hi = -1;
       for (int v = v0; v < v1; v += 2) {
         const float* row = g2.data() + static_cast<std::ptrdiff_t>(v) * w;
         for (int u = u0; u < u1; u += 2) {
           const float x = row[u];
           if (x < 0.f) continue;  // no depth
-          ++hist[binOf(x)];
+          const int bin = binOf(x);
+          ++hist[bin];
+          lo = std::min(lo, bin);
+          hi = std::max(hi, bin);
           s += static_cast<double>(std::sqrt(x));
           ++n;
         }
@@ -311,8 +319,9 @@ FloatBuffer adaptiveThresholds(const FloatBuffer& g2, int w, int h, const Select
       // pixels pass at most; none with density = 1.
       const std::size_t k =
           std::max<std::size_t>(1, static_cast<std::size_t>(static_cast<double>(p.density) * static_cast<double>(n)));
-      median2[b] = binnedOrderStatistic(hist, n / 2);
-      quantile2[b] = p.density < 1.f ? binnedOrderStatistic(hist, n - std::min(k, n)) : 0.f;
+      median2[b] = binnedOrderStatistic(hist, lo, n / 2);
+      quantile2[b] = p.density < 1.f ? binnedOrderStatistic(hist, lo, n - std::min(k, n)) : 0.f;
+      std::fill(hist + lo, hist + hi + 1, 0u);
     }
   });
   double total_g = 0;
