@@ -172,12 +172,15 @@ std::size_t undistortRows(const ImageView<const float>& raw_in, const Src& src_i
     const int width = map.width;
     if (intensity) {
       float* dst = intensity->row(v);
+      // The map's row pointers, loaded once (the stores to dst could alias the vectors' members).
+      const std::int32_t* base = map.base.data() + row;
+      const float* ax = map.ax.data() + row;
+      const float* ay = map.ay.data() + row;
       for (int u = 0; u < width; ++u) {
         // Outside the raw image (base < 0, runs at the row ends) the scalar code goes on alone,
         // without a call per pixel.
-        if (intensity8 && map.base[row + u] >= 0) {
-          u = intensity8(raw.data, raw.stride, map.base.data() + row, map.ax.data() + row, map.ay.data() + row, u,
-                         width, dst, window_end);
+        if (intensity8 && base[u] >= 0) {
+          u = intensity8(raw.data, raw.stride, base, ax, ay, u, width, dst, window_end);
           if (u == width) break;
         }
         dst[u] = undistortIntensityPixel(raw, map, row + u, xmax, ymax);
