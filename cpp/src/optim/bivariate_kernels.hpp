@@ -40,24 +40,22 @@ using BivariateWeighFn = void (*)(const float* rI, const float* rZ, const float*
                                   float tw, float* w, float* wr1, float* wr2, float* G1, float* G2, size_t ld,
                                   float* w1);
 
+// The same three kernels in both kernel sets (bivariate_rows.inc compiled twice).
+#define DENSEVO_BIVARIATE_KERNELS                                                                               \
+  void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu,      \
+                          float num, int two, double* out);                                                     \
+  void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1,        \
+                       float inv_nu, double* out);                                                              \
+  void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, \
+                      float a, float b, float c, float a1, float nu, float num, float num1, float tw, float* w, \
+                      float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
 namespace generic {
-void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
-                        int two, double* out);
-void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
-                     double* out);
-void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float a1, float nu, float num, float num1, float tw, float* w,
-                    float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
+DENSEVO_BIVARIATE_KERNELS
 }  // namespace generic
 namespace avx2 {
-void bivariateScalePass(const float* rI, const float* rZ, size_t n, float a, float b, float c, float nu, float num,
-                        int two, double* out);
-void bivariateLogSum(const float* rI, const float* rZ, size_t n, float a, float b, float c, float a1, float inv_nu,
-                     double* out);
-void bivariateWeigh(const float* rI, const float* rZ, const float* const* JI, const float* const* JZ, size_t m, float a,
-                    float b, float c, float a1, float nu, float num, float num1, float tw, float* w,
-                    float* wr1, float* wr2, float* G1, float* G2, size_t ld, float* w1);
+DENSEVO_BIVARIATE_KERNELS
 }  // namespace avx2
+#undef DENSEVO_BIVARIATE_KERNELS
 
 }  // namespace kernels
 }  // namespace densevo

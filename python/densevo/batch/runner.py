@@ -206,7 +206,8 @@ def run_jobs(
             ray_seconds = time.perf_counter() - t_ray
             try:
                 _check_resources(ray, [jobs[i] for i in todo])
-                cpus = ray.cluster_resources().get("CPU", 1)
+                resources_total = ray.cluster_resources()
+                cpus = resources_total.get("CPU", 1)
                 widest = max(jobs[i].cpus for i in todo)
                 slots = max(1, int(cpus // widest))
                 cache_bytes = int(frame_cache_mb) * 1024 * 1024
@@ -214,7 +215,7 @@ def run_jobs(
                     [jobs[i] for i in todo], slots, cache_bytes > 0)]
                 # Tasks that run at once must fit in Ray's memory with their caches; a smaller
                 # cache only means that some frames are decoded again.
-                memory = ray.cluster_resources().get("memory", 0)
+                memory = resources_total.get("memory", 0)
                 if memory > 0:
                     cache_bytes = min(cache_bytes, int(0.5 * memory / min(slots, len(groups))))
                 task = ray.remote(max_retries=TASK_RETRIES)(run_jobs_in_turn)
